@@ -1,0 +1,80 @@
+"""The ``--out`` folder every case writes: resolved ``case.toml``, ``log.txt``, CSV curves.
+
+Only rank 0 writes the shared files (pass ``rank``); nothing is written outside ``out``.
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TextIO
+
+from qfwall.cases.config import dump_toml
+
+
+class RunLog:
+    """Progress lines to stdout and ``out/log.txt`` (rank 0 only), with elapsed time."""
+
+    def __init__(self, out: Path | None, rank: int = 0, stream: TextIO | None = None):
+        self.rank = rank
+        self.t0 = time.perf_counter()
+        self.stream = stream or sys.stdout
+        self.file = open(out / "log.txt", "a") if (out is not None and rank == 0) else None
+
+    def __call__(self, text: str) -> None:
+        if self.rank != 0:
+            return
+        line = f"[{time.perf_counter() - self.t0:9.2f} s] {text}"
+        print(line, file=self.stream, flush=True)
+        if self.file:
+            self.file.write(line + "\n")
+            self.file.flush()
+
+    def close(self) -> None:
+        if self.file:
+            self.file.close()
+            self.file = None
+
+
+def prepare_out(out: str | Path, resolved: Mapping, rank: int = 0) -> Path:
+    """Create ``out`` and write the resolved case as ``out/case.toml`` (rank 0)."""
+    out = Path(out)
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "case.toml").write_text(
+            "# resolved case: defaults filled in and --set overrides applied\n" + dump_toml(resolved)
+        )
+    return out
+
+
+class CurveWriter:
+    """``curves.csv`` written row by row (flushed), so an interrupted run keeps its steps."""
+
+    def __init__(self, path: Path, columns: Sequence[str], rank: int = 0, append: bool = False):
+        self.columns = list(columns)
+        self.rank = rank
+        self._f = None
+        if rank == 0:
+            new = not (append and path.exists())
+            self._f = open(path, "w" if new else "a", newline="")
+            self._w = csv.writer(self._f)
+            if new:
+                self._w.writerow(self.columns)
+                self._f.flush()
+
+    def write(self, row: Mapping[str, float]) -> None:
+        if self._f is None:
+            return
+        missing = [c for c in self.columns if c not in row]
+        if missing:
+            raise KeyError(f"curves.csv row lacks columns {missing}")
+        self._w.writerow([f"{row[c]:.12g}" if isinstance(row[c], float) else row[c] for c in self.columns])
+        self._f.flush()
+
+    def close(self) -> None:
+        if self._f:
+            self._f.close()
+            self._f = None
