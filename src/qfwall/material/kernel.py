@@ -1,0 +1,335 @@
+"""The quadrature-point kernel of the continuum law (continuum spec §1-§4), in Numba.
+
+One call updates ``n`` points: damage (eq. 4.53-4.61), progressive closure (eq. 4.65-4.70),
+friction on closed cracks (eq. 4.75-4.80), energies (spec §3) and the closed-form consistent
+tangent (spec §4). Pure: the committed state is read only; the caller commits ``state_new``
+when its load step converges (like MGIS's s0/s1).
+
+Mandel notation ``[xx, yy, zz, sqrt2 yz, sqrt2 xz, sqrt2 xy]`` everywhere, so ``a:b = a.b``
+and ``tangent[p, i, j] = dsig_i / deps_j`` is the Mandel matrix of the 4th-order tangent.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from qfwall.material import layout as L
+from qfwall.material.spectral import eigvals, positive_part, square
+
+#: eq. 4.58 prints k0/K <I1(C:eps)>_-; the spec reads the mean stress: <tr sig~>_- / (3 K)
+DISSIPATION_TRACE_FACTOR = 3.0
+#: floor of the closure reference r = max(I_max, R_FLOOR * eps0) (spec §2)
+R_FLOOR = 1e-3
+#: smallest theta used to divide in the sliding strain (eq. 4.80); theta > 0 in exact arithmetic
+THETA_TINY = 1e-300
+
+_D = L.D
+_IMAX = L.I_MAX
+_EF = L.EPS_F.start
+_SF = L.SIG_F.start
+_EFP = L.EPS_FP.start
+_S = L.SIG.start
+_E = L.EPS.start
+_WEXT = L.W_EXT
+_WD = L.W_D
+_WMU = L.W_MU
+
+
+@numba.njit(cache=True, inline="always")
+def sigmoid(z: float) -> float:
+    """``1/(1+exp(-z))`` without overflow."""
+    if z >= 0.0:
+        return 1.0 / (1.0 + math.exp(-z))
+    ez = math.exp(z)
+    return ez / (1.0 + ez)
+
+
+@numba.njit(cache=True)
+def closure_theta(tr_eps_f: float, I_max: float, eps0: float, alpha0: float) -> float:
+    """Closure function ``theta = 1 - 1/(1 + exp(-alpha0 tr eps_f / r))`` (eq. 4.70), stable."""
+    r = max(I_max, R_FLOOR * eps0)
+    return sigmoid(-alpha0 * tr_eps_f / r)
+
+
+@numba.njit(cache=True)
+def theta_of_state(state, props, out):
+    """``out[p]`` = theta of committed states (0 where closure is off: no recovery)."""
+    for p in range(state.shape[0]):
+        if props[p, L.P_CLOSURE] == 0.0:
+            out[p] = 0.0
+        else:
+            tr = state[p, _EF] + state[p, _EF + 1] + state[p, _EF + 2]
+            out[p] = closure_theta(tr, state[p, _IMAX], props[p, L.P_EPS0], props[p, L.P_ALPHA0])
+
+
+@numba.njit(cache=True, inline="always")
+def _apply_C(lam, G2, v, out):
+    """``out = C : v`` for isotropic C in Mandel: ``lam tr(v) 1 + 2G v``."""
+    t = lam * (v[0] + v[1] + v[2])
+    for a in range(6):
+        out[a] = G2 * v[a]
+    for a in range(3):
+        out[a] += t
+
+
+@numba.njit(cache=True)
+def _point(eps, sn, pr, sig, K, snew, w, T):
+    """Update one point; ``w`` (12, 6) and ``T`` (6, 6) are scratch. Returns OK or FAILED."""
+    E = pr[L.P_E]
+    nu = pr[L.P_NU]
+    eps0 = pr[L.P_EPS0]
+    B0 = pr[L.P_B0]
+    k0 = pr[L.P_K0]
+    alpha0 = pr[L.P_ALPHA0]
+    mu0 = pr[L.P_MU0]
+    D_max = pr[L.P_DMAX]
+    form = int(pr[L.P_FORMULATION])
+    closure = pr[L.P_CLOSURE] != 0.0
+    friction = pr[L.P_FRICTION] != 0.0
+    lam = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
+    G2 = E / (1.0 + nu)
+    Kb = E / (3.0 * (1.0 - 2.0 * nu))
+    Y0 = 0.5 * E * eps0 * eps0
+
+    st = w[0]  # effective stress C:eps
+    e2 = w[1]  # eps.eps
+    ep = w[2]  # <eps>_+
+    dD = w[3]  # dD/deps
+    tmp = w[4]
+    sm = w[5]  # <sig~>_-
+    _apply_C(lam, G2, eps, st)
+    for a in range(6):
+        dD[a] = 0.0
+
+    # --- damage (eq. 4.53-4.61) -----------------------------------------------------
+    e1, e2v, e3 = eigvals(eps)
+    square(eps, e2)
+    npos2 = positive_part(eps, e2, e1, e2v, e3, 1.0, ep)
+    npos = math.sqrt(npos2)
+    eps_eq = npos
+    tr_eps = eps[0] + eps[1] + eps[2]
+    tr_st = 3.0 * Kb * tr_eps
+    if form == 1 and tr_st < 0.0:  # dissipation, eq. 4.58 (mean-stress reading)
+        eps_eq += k0 * tr_st / (DISSIPATION_TRACE_FACTOR * Kb)
+    kappa = 1.0
+    ratio = 0.0
+    nneg = 0.0
+    nst = 0.0
+    if form == 2 and k0 != 0.0:  # consolidation, eq. 4.59-4.61
+        nst2 = 0.0
+        for a in range(6):
+            nst2 += st[a] * st[a]
+        if nst2 > 0.0:
+            s1 = lam * tr_eps + G2 * e1  # principal effective stresses (same order as eps)
+            s2 = lam * tr_eps + G2 * e2v
+            s3 = lam * tr_eps + G2 * e3
+            # <sig~>_- from the projectors of eps: sig~ = lam tr 1 + 2G eps is a polynomial of eps
+            nneg2 = positive_part(st, _sq(st, tmp), s1, s2, s3, -1.0, sm)
+            nneg = math.sqrt(nneg2)
+            nst = math.sqrt(nst2)
+            ratio = nneg / nst
+            kappa = 1.0 + k0 * ratio
+    Ybar = 0.5 * E * eps0 * eps_eq
+    D_n = sn[_D]
+    D = D_n
+    if Ybar > Y0:
+        ex = math.exp(-(B0 / kappa) * (Ybar - Y0))
+        D_tr = 1.0 - (Y0 / Ybar) * ex
+        if D_tr > D_n:  # loading
+            if D_tr >= D_max:
+                D = D_max
+            else:
+                D = D_tr
+                dD_dY = (Y0 / Ybar) * ex * (1.0 / Ybar + B0 / kappa)
+                c_eq = dD_dY * 0.5 * E * eps0
+                # d eps_eq / d eps
+                inv = 1.0 / npos
+                for a in range(6):
+                    dD[a] = c_eq * ep[a] * inv
+                if form == 1 and tr_st < 0.0:
+                    c_tr = c_eq * k0 * 3.0 / DISSIPATION_TRACE_FACTOR
+                    for a in range(3):
+                        dD[a] += c_tr
+                if form == 2 and nneg > 0.0:
+                    dD_dk = -(Y0 / Ybar) * ex * (B0 / (kappa * kappa)) * (Ybar - Y0)
+                    # d kappa / d sig~ = k0 (<sig~>_-/(|<sig~>_-| |sig~|) - ratio sig~/|sig~|^2)
+                    for a in range(6):
+                        tmp[a] = k0 * (sm[a] / (nneg * nst) - ratio * st[a] / (nst * nst))
+                    _apply_C(lam, G2, tmp, w[6])  # chain through sig~ = C:eps (C symmetric)
+                    for a in range(6):
+                        dD[a] += dD_dk * w[6][a]
+
+    # matrix stress and tangent: (1-D) C - sig~ (x) dD/deps
+    for i in range(6):
+        sig[i] = (1.0 - D) * st[i]
+        for j in range(6):
+            K[i, j] = -st[i] * dD[j]
+        K[i, i] += (1.0 - D) * G2
+    for i in range(3):
+        for j in range(3):
+            K[i, j] += (1.0 - D) * lam
+
+    # --- cracks: closure (eq. 4.65-4.70) and friction (eq. 4.75-4.80) -----------------
+    ef = w[7]
+    for a in range(6):
+        ef[a] = D * eps[a]
+    x = D * tr_eps
+    I_max = max(sn[_IMAX], x)
+    dwmu = 0.0
+    sf = w[8]
+    efp_inc = w[9]
+    for a in range(6):
+        sf[a] = 0.0
+        efp_inc[a] = 0.0
+    if closure:
+        r = max(I_max, R_FLOOR * eps0)
+        theta = sigmoid(-alpha0 * x / r)
+        # d theta / d eps: zero when r = x (new maximum, ratio fixed at 1)
+        dth = w[10]
+        if r == x:
+            for a in range(6):
+                dth[a] = 0.0
+        else:
+            c = -theta * (1.0 - theta) * alpha0 / r
+            for a in range(6):
+                dth[a] = c * tr_eps * dD[a]
+            for a in range(3):
+                dth[a] += c * D
+        dCef = w[11]  # C : (eps_f - eps_f_n)
+        for a in range(6):
+            tmp[a] = ef[a] - sn[_EF + a]
+        _apply_C(lam, G2, tmp, dCef)
+        for a in range(6):
+            sf[a] = sn[_SF + a] + theta * dCef[a]
+        # T = d sig_f_trial / d eps = dCef (x) dth + theta D C + theta sig~ (x) dD
+        for i in range(6):
+            for j in range(6):
+                T[i, j] = dCef[i] * dth[j] + theta * st[i] * dD[j]
+            T[i, i] += theta * D * G2
+        for i in range(3):
+            for j in range(3):
+                T[i, j] += theta * D * lam
+        ptr = sf[0] + sf[1] + sf[2]
+        slid = False
+        if friction and ptr < 0.0:
+            ps3 = ptr / 3.0
+            for a in range(6):
+                tmp[a] = sf[a]
+            for a in range(3):
+                tmp[a] -= ps3  # s_trial
+            ns2 = 0.0
+            for a in range(6):
+                ns2 += tmp[a] * tmp[a]
+            q = math.sqrt(0.5 * ns2)
+            if q > -mu0 * ptr:  # outside the Drucker-Prager cone: deviatoric radial return
+                slid = True
+                cr = -mu0 * ptr / q
+                th_div = max(theta, THETA_TINY)
+                for a in range(6):
+                    s_new = cr * tmp[a]
+                    efp_inc[a] = (tmp[a] - s_new) / (G2 * th_div)
+                    dwmu += s_new * efp_inc[a]
+                    sf[a] = s_new
+                for a in range(3):
+                    sf[a] += ps3
+                # tangent of the return: dp = 1.T ; ds = T - 1/3 1 (x) dp
+                dp = w[10]  # reuse (dth no longer needed)
+                for j in range(6):
+                    dp[j] = T[0, j] + T[1, j] + T[2, j]
+                for j in range(6):
+                    dq = 0.0
+                    for a in range(6):
+                        dsa = T[a, j] - (dp[j] / 3.0 if a < 3 else 0.0)
+                        dq += tmp[a] * dsa
+                    dq /= 2.0 * q
+                    dc = -mu0 * dp[j] / q + mu0 * ptr * dq / (q * q)
+                    for a in range(6):
+                        dsa = T[a, j] - (dp[j] / 3.0 if a < 3 else 0.0)
+                        K[a, j] += cr * dsa + tmp[a] * dc
+                    for a in range(3):
+                        K[a, j] += dp[j] / 3.0
+        if not slid:
+            for i in range(6):
+                for j in range(6):
+                    K[i, j] += T[i, j]
+        for a in range(6):
+            sig[a] += sf[a]
+
+    # --- state and energies (spec §3) ----------------------------------------------
+    dwext = 0.0
+    Yn = 0.0
+    Yc = 0.0
+    _apply_C(lam, G2, sn[_E:_E + 6], tmp)
+    for a in range(6):
+        dwext += 0.5 * (sn[_S + a] + sig[a]) * (eps[a] - sn[_E + a])
+        Yn += 0.5 * sn[_E + a] * tmp[a]
+        Yc += 0.5 * eps[a] * st[a]
+    snew[_D] = D
+    snew[_IMAX] = I_max
+    for a in range(6):
+        snew[_EF + a] = ef[a]
+        snew[_SF + a] = sf[a]
+        snew[_EFP + a] = sn[_EFP + a] + efp_inc[a]
+        snew[_S + a] = sig[a]
+        snew[_E + a] = eps[a]
+    snew[_WEXT] = sn[_WEXT] + dwext
+    snew[_WD] = sn[_WD] + 0.5 * (Yn + Yc) * (D - D_n)
+    snew[_WMU] = sn[_WMU] + dwmu
+
+    ok = True
+    for a in range(6):
+        if not math.isfinite(sig[a]):
+            ok = False
+        for b in range(6):
+            if not math.isfinite(K[a, b]):
+                ok = False
+    for c in range(snew.shape[0]):
+        if not math.isfinite(snew[c]):
+            ok = False
+    return L.OK if ok else L.FAILED
+
+
+@numba.njit(cache=True, inline="always")
+def _sq(m, out):
+    square(m, out)
+    return out
+
+
+@numba.njit(cache=True)
+def update(eps, state_n, props, sig, tangent, state_new, status) -> int:
+    """Update ``n`` points (continuum spec §1-§4).
+
+    eps (n,6) total strain at end of step, Mandel; state_n (n,NSTATE) committed state (read
+    only); props (n,NPROPS) per-point properties (layout.P_*); outputs: sig (n,6) Mandel stress,
+    tangent (n,6,6) consistent tangent in Mandel, tangent[p,i,j] = dsig_i/deps_j (row-major,
+    non-symmetric), state_new (n,NSTATE) trial state, status (n,) int32 (layout.OK/FAILED).
+    Returns the number of failed points. A failed point (non-finite input or result) gets NaN
+    stress and tangent and ``state_new = state_n``: never NaN without FAILED.
+    """
+    n = eps.shape[0]
+    w = np.empty((12, 6))
+    T = np.empty((6, 6))
+    nfail = 0
+    for p in range(n):
+        good = True
+        for a in range(6):
+            if not math.isfinite(eps[p, a]):
+                good = False
+        if good:
+            st = _point(eps[p], state_n[p], props[p], sig[p], tangent[p], state_new[p], w, T)
+            good = st == L.OK
+        if good:
+            status[p] = L.OK
+        else:
+            status[p] = L.FAILED
+            nfail += 1
+            for a in range(6):
+                sig[p, a] = np.nan
+                for b in range(6):
+                    tangent[p, a, b] = np.nan
+            for c in range(state_n.shape[1]):
+                state_new[p, c] = state_n[p, c]
+    return nfail
