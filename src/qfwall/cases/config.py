@@ -49,7 +49,8 @@ class Key:
         if isinstance(value, float) and not math.isfinite(value):
             raise CaseError(f"{path} = {value!r}: must be a finite number")
         if self.choices is not None and value not in self.choices:
-            raise CaseError(f"{path} = {value!r}: valid values are {', '.join(map(repr, self.choices))}")
+            valid = ", ".join(map(repr, self.choices))
+            raise CaseError(f"{path} = {value!r}: valid values are {valid}")
         if self.check is not None:
             err = self.check(value)
             if err:
@@ -154,7 +155,8 @@ def resolve(data: Mapping, schema: Mapping, where: str = "") -> dict:
     if unknown:
         k = unknown[0]
         p = f"{where}.{k}" if where else k
-        raise CaseError(f"unknown key {p!r} (value {data[k]!r}); valid keys here: {', '.join(sorted(schema))}")
+        valid = ", ".join(sorted(schema))
+        raise CaseError(f"unknown key {p!r} (value {data[k]!r}); valid keys here: {valid}")
     out: dict = {}
     for name, spec in schema.items():
         p = f"{where}.{name}" if where else name
@@ -207,7 +209,9 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, int):
         return str(v)
     if isinstance(v, float):
-        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf"))
+        if math.isfinite(v):
+            return repr(v)
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
     if isinstance(v, str):
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
     if isinstance(v, (list, tuple)):
@@ -223,13 +227,17 @@ def _toml_key(k: str) -> str:
     return k if k.replace("_", "").replace("-", "").isalnum() else _toml_value(k)
 
 
+def _is_table_array(v: Any) -> bool:
+    return isinstance(v, list) and bool(v) and all(isinstance(x, Mapping) for x in v)
+
+
 def dump_toml(data: Mapping, prefix: str = "") -> str:
     """Write nested dicts (and arrays of tables) as TOML; inverse of ``tomllib.loads``."""
     scalars, tables, arrays = [], [], []
     for k, v in data.items():
         if isinstance(v, Mapping):
             tables.append((k, v))
-        elif isinstance(v, list) and v and all(isinstance(x, Mapping) for x in v):
+        elif _is_table_array(v):
             arrays.append((k, v))
         else:
             scalars.append(f"{_toml_key(k)} = {_toml_value(v)}")
@@ -237,7 +245,7 @@ def dump_toml(data: Mapping, prefix: str = "") -> str:
     for k, v in tables:
         name = f"{prefix}{_toml_key(k)}"
         body = dump_toml(v, name + ".")
-        has_scalars = any(not isinstance(x, (Mapping, list)) or (isinstance(x, list) and not (x and all(isinstance(y, Mapping) for y in x))) for x in v.values())
+        has_scalars = any(not isinstance(x, Mapping) and not _is_table_array(x) for x in v.values())
         parts.append((f"[{name}]\n" if has_scalars or not v else "") + body)
     for k, v in arrays:
         name = f"{prefix}{_toml_key(k)}"

@@ -45,7 +45,8 @@ def prepare_out(out: str | Path, resolved: Mapping, rank: int = 0) -> Path:
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
         (out / "case.toml").write_text(
-            "# resolved case: defaults filled in and --set overrides applied\n" + dump_toml(resolved)
+            "# resolved case: defaults filled in and --set overrides applied\n"
+            + dump_toml(resolved)
         )
     return out
 
@@ -71,7 +72,8 @@ class CurveWriter:
         missing = [c for c in self.columns if c not in row]
         if missing:
             raise KeyError(f"curves.csv row lacks columns {missing}")
-        self._w.writerow([f"{row[c]:.12g}" if isinstance(row[c], float) else row[c] for c in self.columns])
+        cells = [row[c] for c in self.columns]
+        self._w.writerow([f"{x:.12g}" if isinstance(x, float) else x for x in cells])
         self._f.flush()
 
     def close(self) -> None:
