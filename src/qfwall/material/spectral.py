@@ -7,8 +7,9 @@ Only first derivatives of isotropic spectral functions enter the consistent tang
 ``P_i = (t - e_j 1)(t - e_k 1) / ((e_i - e_j)(e_i - e_k))`` applied only to a principal value
 that is separated in sign from the other two, so the denominator never vanishes: repeated
 principal values on the same side of zero need no special case (no perturbation, no limit).
-Eigenvalues come from the trigonometric formula (Smith 1961); LAPACK (np.linalg.eigh) would
-cost ~1 us per point in Numba, ten times the whole budget of an update.
+NOTE: Numba's cache does not track this module: after editing it, touch kernel.py.
+Eigenvalues: hybrid closed form (:func:`eigvals`); LAPACK (np.linalg.eigh) would cost ~1 us
+per point in Numba, several times the whole budget of an update.
 """
 
 from __future__ import annotations
@@ -23,7 +24,15 @@ INV_SQRT2 = 1.0 / SQRT2
 
 @numba.njit(cache=True, inline="always")
 def eigvals(m):
-    """Principal values ``e1 >= e2 >= e3`` of the Mandel 6-vector ``m`` (trigonometric form)."""
+    """Principal values ``e1 >= e2 >= e3`` of the Mandel 6-vector ``m``.
+
+    Hybrid method (as Kopp 2008): the trigonometric formula (Smith 1961) locates the
+    best-isolated principal value; its direction comes from a cross product of two rows of the
+    shifted deviator, its value from the Rayleigh quotient, and the other two from the 2x2
+    block on the orthogonal plane (stable closed form). Unlike the plain trigonometric
+    formula, whose nearly repeated pair is off by ~1e-8 relative (acos near +-1), every value
+    is accurate to round-off of ``|m|``: uniaxial states (two equal lateral strains) matter.
+    """
     q = (m[0] + m[1] + m[2]) / 3.0
     a00 = m[0] - q
     a11 = m[1] - q
@@ -50,10 +59,69 @@ def eigvals(m):
         phi = 0.0
     else:
         phi = math.acos(r) / 3.0
-    e1 = q + 2.0 * p * math.cos(phi)
-    e3 = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
-    e2 = 3.0 * q - e1 - e3
-    # keep the order exact under round-off
+    # isolated value of the scaled deviator: largest if r >= 0, else smallest
+    if r >= 0.0:
+        lam = 2.0 * math.cos(phi)
+    else:
+        lam = 2.0 * math.cos(phi + 2.0 * math.pi / 3.0)
+    # rows of (b - lam 1); its null vector by the largest cross product
+    r00 = b00 - lam
+    r11 = b11 - lam
+    r22 = b22 - lam
+    c0x = b01 * b12 - b02 * r11  # row0 x row1
+    c0y = b02 * b01 - r00 * b12
+    c0z = r00 * r11 - b01 * b01
+    c1x = b01 * r22 - b02 * b12  # row0 x row2
+    c1y = b02 * b02 - r00 * r22
+    c1z = r00 * b12 - b01 * b02
+    c2x = r11 * r22 - b12 * b12  # row1 x row2
+    c2y = b12 * b02 - b01 * r22
+    c2z = b01 * b12 - r11 * b02
+    n0 = c0x * c0x + c0y * c0y + c0z * c0z
+    n1 = c1x * c1x + c1y * c1y + c1z * c1z
+    n2 = c2x * c2x + c2y * c2y + c2z * c2z
+    if n0 >= n1 and n0 >= n2:
+        vx, vy, vz, nn = c0x, c0y, c0z, n0
+    elif n1 >= n2:
+        vx, vy, vz, nn = c1x, c1y, c1z, n1
+    else:
+        vx, vy, vz, nn = c2x, c2y, c2z, n2
+    inv = 1.0 / math.sqrt(nn)
+    vx *= inv
+    vy *= inv
+    vz *= inv
+    # an orthonormal pair (u, w) spanning the plane orthogonal to v
+    if abs(vx) > abs(vz):
+        ux, uy, uz = -vy, vx, 0.0
+    else:
+        ux, uy, uz = 0.0, -vz, vy
+    inv = 1.0 / math.sqrt(ux * ux + uy * uy + uz * uz)
+    ux *= inv
+    uy *= inv
+    uz *= inv
+    wx = vy * uz - vz * uy
+    wy = vz * ux - vx * uz
+    wz = vx * uy - vy * ux
+    # Rayleigh quotient and 2x2 block of the (unscaled) deviator a
+    avx = a00 * vx + a01 * vy + a02 * vz
+    avy = a01 * vx + a11 * vy + a12 * vz
+    avz = a02 * vx + a12 * vy + a22 * vz
+    ev = vx * avx + vy * avy + vz * avz
+    aux = a00 * ux + a01 * uy + a02 * uz
+    auy = a01 * ux + a11 * uy + a12 * uz
+    auz = a02 * ux + a12 * uy + a22 * uz
+    awx = a00 * wx + a01 * wy + a02 * wz
+    awy = a01 * wx + a11 * wy + a12 * wz
+    awz = a02 * wx + a12 * wy + a22 * wz
+    buu = ux * aux + uy * auy + uz * auz
+    bww = wx * awx + wy * awy + wz * awz
+    buw = ux * awx + uy * awy + uz * awz
+    mid = 0.5 * (buu + bww)
+    rad = math.sqrt(0.25 * (buu - bww) ** 2 + buw * buw)
+    e1 = q + ev
+    e2 = q + mid + rad
+    e3 = q + mid - rad
+    # sort descending
     if e2 > e1:
         e1, e2 = e2, e1
     if e3 > e2:
