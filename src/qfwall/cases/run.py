@@ -1,0 +1,255 @@
+"""``qfwall run CASE.toml --out DIR [--set section.key=value ...] [--restart]``.
+
+A generic finite-element case: a mesh (``[mesh] kind = ...``, see
+:data:`qfwall.fem.mesh.MESH_BUILDERS`), materials per region, Dirichlet conditions,
+tractions and point forces (loaded: x load factor; else held prestress), monitors, a
+loading history, solver and output options. Sections registered by other rooms through
+:func:`qfwall.fem.coupling.register_coupling` (e.g. ``[rebar]``) add couplings. Works under
+``mpirun``. ``qfwall run --keys`` prints every key with its default and doc.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+from pathlib import Path
+
+from qfwall.cases.config import (
+    REQUIRED,
+    CaseError,
+    Key,
+    ListOf,
+    Table,
+    document,
+    in_range,
+    load_case,
+    non_negative,
+    positive,
+    resolve,
+)
+
+MATERIAL = {
+    "regions": Key([], "mesh regions of this material; [] = every cell no other material "
+                   "claims", list),
+    "elastic": Key(False, "linear elastic region (no damage state), e.g. RC wall beams", bool),
+    "E": Key(REQUIRED, "Young's modulus (Pa)", float, check=positive),
+    "nu": Key(0.2, "Poisson's ratio", float, check=in_range(-1.0, 0.5, True, True)),
+    "eps0": Key(1e-4, "damage threshold strain (mean if random)", float, check=positive),
+    "B0": Key(0.0, "softening parameter (m^3/J); 0 = from G_F and the element size", float,
+              check=non_negative),
+    "G_F": Key(0.0, "fracture energy (J/m^2) for B0 = 2h/(G_F - Y0 h) per cell (eq. 4.63)",
+               float, check=non_negative),
+    "h": Key(0.0, "element size (m) of the regularisation; 0 = (cell volume)^(1/d)", float,
+             check=non_negative),
+    "k0": Key(4.5, "confinement parameter k0", float, check=non_negative),
+    "formulation": Key("consolidation", "damage formulation", str,
+                       choices=("mazars", "dissipation", "consolidation")),
+    "alpha0": Key(6.5, "closure parameter alpha0 (eq. 4.70)", float, check=positive),
+    "mu0": Key(2.89, "friction coefficient mu0 (eq. 4.75)", float, check=non_negative),
+    "closure": Key(True, "progressive crack closure on", bool),
+    "friction": Key(True, "crack friction on", bool),
+    "D_max": Key(1.0 - 1e-6, "damage cap", float, check=in_range(0.0, 1.0, True, True)),
+    "eps0_law": Key("none", "random eps0 per cell", str, choices=("none", "normal")),
+    "eps0_cv": Key(0.0, "coefficient of variation of eps0", float, check=in_range(0.0, 1.0)),
+    "B0_law": Key("none", "random factor (mean 1) on B0 per cell", str,
+                  choices=("none", "lognormal", "weibull")),
+    "B0_cv": Key(0.0, "coefficient of variation of the B0 factor", float,
+                 check=in_range(0.0, 1.0)),
+}
+
+SCHEMA = {
+    "title": Key("", "free text", str),
+    "fe": {
+        "degree": Key(1, "Lagrange degree of the displacement (1 or 2)", int, choices=(1, 2)),
+        "quadrature_degree": Key(0, "quadrature degree of the state; 0 = automatic", int,
+                                 check=non_negative),
+    },
+    "random": {"seed": Key(0, "seed of the per-cell random fields", int, check=non_negative)},
+    "materials": Table(MATERIAL, "materials by name ([materials.NAME])"),
+    "dirichlet": ListOf({
+        "boundary": Key(REQUIRED, "named boundary of the mesh", str),
+        "components": Key([0, 1, 2], "displacement components (0=x, 1=y, 2=z)", list),
+        "value": Key(0.0, "prescribed displacement (m)", float),
+        "loaded": Key(False, "true: value x load factor; false: held constant", bool),
+    }, "prescribed displacements ([[dirichlet]])"),
+    "tractions": ListOf({
+        "boundary": Key(REQUIRED, "named boundary of the mesh", str),
+        "traction": Key(REQUIRED, "surface force vector (Pa)", list),
+        "loaded": Key(True, "true: x load factor; false: prestress applied first and held",
+                      bool),
+    }, "surface tractions ([[tractions]])"),
+    "point_forces": ListOf({
+        "point": Key(REQUIRED, "point (m); applied at the nearest node", list),
+        "force": Key(REQUIRED, "force vector (N)", list),
+        "loaded": Key(True, "true: x load factor; false: prestress applied first and held",
+                      bool),
+    }, "point forces ([[point_forces]])"),
+    "monitors": ListOf({
+        "name": Key(REQUIRED, "column name in curves.csv", str),
+        "kind": Key("point", "point: u_c at the nearest node; relative: u_c(point) - "
+                    "u_c(point2); reaction: sum of nodal reactions on a boundary", str,
+                    choices=("point", "relative", "reaction")),
+        "point": Key([0.0, 0.0, 0.0], "point (m)", list),
+        "point2": Key([0.0, 0.0, 0.0], "second point (relative)", list),
+        "boundary": Key("", "boundary (reaction)", str),
+        "component": Key(0, "component", int, check=non_negative),
+    }, "monitored quantities ([[monitors]])"),
+    "loading": {
+        "control": Key("load", "load: the load factor follows history; indirect: the monitor "
+                       "`loading.monitor` follows history and the load factor is an unknown",
+                       str, choices=("load", "indirect")),
+        "monitor": Key("", "controlled monitor (indirect control)", str),
+        "history": Key([0.0, 1.0], "vertices of the piecewise-linear history of the controlled "
+                       "quantity (e.g. [0,1,0,2] cyclic, [0,1,-1,2,-2] alternated)", list),
+        "increment": Key(0.02, "initial increment of the controlled quantity", float,
+                         check=positive),
+        "min_increment": Key(1e-6, "smallest increment before the run fails", float,
+                             check=positive),
+        "max_increment": Key(0.0, "largest increment; 0 = no limit", float, check=non_negative),
+        "grow": Key(1.5, "increment factor after a fast step", float, check=positive),
+        "fast_iterations": Key(4, "a step with at most this many Newton iterations is fast", int,
+                               check=non_negative),
+        "max_cuts": Key(8, "largest number of successive cuts (halvings) of one step", int,
+                        check=non_negative),
+        "max_steps": Key(0, "stop after this many steps; 0 = no limit", int, check=non_negative),
+        "stop_fraction": Key(0.0, "stop once past the peak when |reaction| < this x peak", float,
+                             check=in_range(0.0, 1.0)),
+        "reaction_boundary": Key("", "boundary of the `reaction` column; '' = the loaded "
+                                 "Dirichlet conditions", str),
+        "reaction_component": Key(0, "component of the reaction", int, check=non_negative),
+    },
+    "solver": {
+        "linear": Key("mumps", "linear solver", str, choices=("mumps", "gmres-gamg", "hypre")),
+        "rtol": Key(1e-8, "Newton: residual tolerance relative to reaction/external force",
+                    float, check=positive),
+        "atol": Key(1e-9, "Newton: absolute residual floor (N)", float, check=positive),
+        "max_iterations": Key(25, "Newton iterations per step", int, check=positive),
+        "line_search": Key(False, "backtracking line search (load control)", bool),
+        "mumps_icntl_14": Key(200, "MUMPS workspace increase (%)", int, check=positive),
+        "krylov_rtol": Key(1e-10, "relative tolerance of GMRES", float, check=positive),
+    },
+    "output": {
+        "fields": Key(True, "write fields.xdmf (ParaView)", bool),
+        "every": Key(1, "write fields every N steps", int, check=positive),
+        "checkpoint_every": Key(10, "checkpoint every N steps (restart); 0 = never", int,
+                                check=non_negative),
+        "png": Key(True, "write curve.png (load-displacement)", bool),
+        "curve_x": Key("", "monitor on the x axis of curve.png; '' = control", str),
+    },
+}
+
+
+def _coupling_sections() -> dict:
+    from qfwall.fem.coupling import COUPLING_MODULES, COUPLINGS
+
+    for mod in COUPLING_MODULES:
+        importlib.import_module(mod)
+    return COUPLINGS
+
+
+def resolve_case(data: dict) -> dict:
+    """Validate a case (mesh section by its builder's schema, coupling sections by theirs)."""
+    from qfwall.fem.mesh import MESH_BUILDERS
+
+    data = dict(data)
+    mesh = data.pop("mesh", None)
+    if not isinstance(mesh, dict):
+        raise CaseError("missing [mesh] section")
+    kind = mesh.get("kind", "box")
+    if kind not in MESH_BUILDERS:
+        raise CaseError(f"mesh.kind = {kind!r}: valid kinds are {', '.join(MESH_BUILDERS)}")
+    couplings = _coupling_sections()
+    extra = {k: data.pop(k) for k in list(data) if k in couplings}
+    out = resolve(data, SCHEMA)
+    out["mesh"] = resolve({**mesh, "kind": kind}, MESH_BUILDERS[kind][0], "mesh")
+    for k, v in extra.items():
+        out[k] = resolve(v, couplings[k][0], k)
+    return out
+
+
+def keys_doc() -> str:
+    from qfwall.fem.mesh import MESH_BUILDERS
+
+    parts = [document(SCHEMA)]
+    for kind, (schema, _) in MESH_BUILDERS.items():
+        parts.append(f"\n[mesh] kind = {kind!r}:\n" + document(schema, "mesh"))
+    for sec, (schema, _) in _coupling_sections().items():
+        parts.append(f"\n[{sec}] (coupling):\n" + document(schema, sec))
+    return "\n".join(parts)
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("case", nargs="?", help="case file (TOML)")
+    parser.add_argument("--out", help="output folder")
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help="override a key of the case file (repeatable)")
+    parser.add_argument("--restart", action="store_true",
+                        help="resume from the last checkpoint in --out")
+    parser.add_argument("--keys", action="store_true", help="print every case key and exit")
+
+
+def run_case(case: dict, out: Path | None, comm=None, restart: bool = False,
+             base_dir: Path | None = None, newton_hook=None):
+    """Run a resolved case; returns the driver (rows, timers, problem)."""
+    from mpi4py import MPI
+
+    from qfwall.cases.output import RunLog, prepare_out
+    from qfwall.fem.coupling import COUPLINGS
+    from qfwall.fem.driver import Driver
+    from qfwall.fem.linsolve import LinearSolver, rigid_body_modes
+    from qfwall.fem.mesh import MESH_BUILDERS
+    from qfwall.fem.newton import Newton, NewtonOptions
+    from qfwall.fem.problem import build_problem
+
+    comm = comm or MPI.COMM_WORLD
+    if out is not None:
+        out = prepare_out(out, case, comm.rank) if not restart else Path(out)
+    log = RunLog(out, comm.rank)
+    mesh_cfg = dict(case["mesh"])
+    if base_dir is not None and mesh_cfg["kind"] == "file":
+        mesh_cfg["path"] = str((base_dir / mesh_cfg["path"]).resolve())
+    md = MESH_BUILDERS[mesh_cfg["kind"]][1](mesh_cfg, comm)
+    tdim = md.mesh.topology.dim
+    ncells = md.mesh.topology.index_map(tdim).size_global
+    sections = [k for k in case if k in COUPLINGS]
+
+    def couplings(problem):
+        return [c for k in sections for c in COUPLINGS[k][1](case[k], problem)]
+
+    problem = build_problem(case, md, couplings)
+    sc = case["solver"]
+    nns = rigid_body_modes(problem.V) if (sc["linear"] != "mumps" and not problem.system.block) \
+        else None
+    solver = LinearSolver(comm, sc["linear"], sc["krylov_rtol"], sc["mumps_icntl_14"], nns)
+    newton = Newton(problem.system, solver, NewtonOptions(
+        sc["rtol"], sc["atol"], sc["max_iterations"], sc["line_search"]))
+    newton.fail_hook = newton_hook
+    log(f"qfwall run: {ncells} cells, {problem.V.dofmap.index_map.size_global * tdim} dofs, "
+        f"{problem.state.nq} points/cell, {comm.size} rank(s), solver {sc['linear']}")
+    driver = Driver(problem, newton, case["loading"], case["output"], out, log)
+    driver.run(restart=restart)
+    if out is not None and case["output"]["png"] and comm.rank == 0:
+        from qfwall.fem.plots import plot_curve
+
+        plot_curve(out / "curves.csv", out / "curve.png", case["output"]["curve_x"] or "control")
+    log.close()
+    return driver
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.keys:
+        print(keys_doc())
+        return 0
+    if not args.case or not args.out:
+        raise SystemExit("qfwall run: give CASE.toml and --out DIR (or --keys)")
+    try:
+        case = resolve_case(load_case(args.case, args.set))
+    except CaseError as exc:
+        raise SystemExit(f"qfwall run: {exc}") from exc
+    from qfwall.fem.driver import RunFailed
+
+    try:
+        run_case(case, Path(args.out), restart=args.restart, base_dir=Path(args.case).parent)
+    except (CaseError, RunFailed, ValueError, FileNotFoundError) as exc:
+        raise SystemExit(f"qfwall run: {exc}") from exc
+    return 0

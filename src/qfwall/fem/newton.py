@@ -1,0 +1,158 @@
+"""Newton-Raphson with the consistent (non-symmetric) tangent, load or indirect control.
+
+One load step (:func:`newton_step`) from the committed state:
+
+- load control: the load factor ``lambda`` is given; ``A du = -R`` with the Dirichlet rows
+  of ``du`` set to (target - current);
+- indirect displacement control (arc-length type, e.g. de Borst 1987): ``lambda`` is an
+  unknown and the constraint ``c . u = tau`` (``c`` a linear combination of dofs, e.g. the
+  relative displacement of two points) closes the system. Per iteration two solves with one
+  factorisation: ``A du_I = -R`` and ``A du_II = f_ref`` (Dirichlet rows ``g_ref``), then
+  ``d lambda = (tau - c.(u + du_I)) / c.du_II`` and ``du = du_I + d lambda du_II``.
+
+Convergence: ``||R_free|| <= max(rtol * scale, atol)`` where ``scale`` is the largest of the
+reaction norm (residual on constrained rows) and the external force norm; iterations are
+capped. An optional backtracking line search (load control) halves the step while the
+residual norm grows. The committed state is never touched here (the driver commits).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from mpi4py import MPI
+
+from qfwall.fem.linsolve import LinearSolver
+from qfwall.fem.system import System
+
+
+@dataclass
+class NewtonOptions:
+    rtol: float = 1e-8
+    atol: float = 1e-9
+    max_iterations: int = 25
+    line_search: bool = False
+    line_search_steps: int = 5
+
+
+@dataclass
+class Control:
+    """Indirect control: ``sum(weights * u[rows]) = target`` (system-local owned rows)."""
+
+    rows: np.ndarray
+    weights: np.ndarray
+    target: float = 0.0
+
+
+@dataclass
+class StepResult:
+    converged: bool
+    iterations: int
+    lam: float
+    residuals: list[float] = field(default_factory=list)
+    reason: str = ""
+
+
+class Newton:
+    """The Newton solver of a :class:`System` (owns the linear solver and the timers)."""
+
+    def __init__(self, system: System, solver: LinearSolver, options: NewtonOptions):
+        self.sys = system
+        self.solver = solver
+        self.opt = options
+        #: test hook: ``fail_hook(iteration) -> bool`` forces a failure when it returns True
+        self.fail_hook: Callable[[int], bool] | None = None
+        self.comm = system.comm
+
+    def _update_state(self) -> int:
+        failed = self.sys.q.update()
+        return self.comm.allreduce(failed, op=MPI.SUM)
+
+    def _cdot(self, ctrl: Control, arr: np.ndarray) -> float:
+        return self.comm.allreduce(float(np.dot(ctrl.weights, arr[ctrl.rows])), op=MPI.SUM)
+
+    def step(self, lam: float, control: Control | None = None) -> StepResult:
+        """Solve one step: load factor ``lam`` (load control) or the control target
+        (``control``; ``lam`` is then the starting load factor)."""
+        s, opt = self.sys, self.opt
+        free = s.free_mask()
+        res: list[float] = []
+        f_norm_ref = s.norm(s.f_ref.array_r)
+        f_norm_fixed = s.norm(s.f_fixed.array_r)
+        for it in range(opt.max_iterations + 1):
+            if self.fail_hook is not None and self.fail_hook(it):
+                return StepResult(False, it, lam, res, "forced failure (test hook)")
+            if self._update_state():
+                return StepResult(False, it, lam, res, "material kernel failed at some points")
+            R = s.residual(lam)
+            r = R.array_r
+            rnorm = s.norm(r[free])
+            scale = max(s.norm(r[~free]), abs(lam) * f_norm_ref + f_norm_fixed)
+            res.append(rnorm)
+            if not np.isfinite(rnorm):
+                return StepResult(False, it, lam, res, "non-finite residual")
+            xD = s.bc_increment(lam)
+            # after one solve the constraints hold by construction (linear in the unknowns)
+            first_ok = control is None and s.norm(xD.array_r) == 0.0
+            if (it > 0 or first_ok) and rnorm <= max(opt.rtol * scale, opt.atol):
+                self.last_residual = r.copy()
+                return StepResult(True, it, lam, res)
+            if it == opt.max_iterations:
+                break
+            A = s.jacobian()
+            t0 = time.perf_counter()
+            minus_r = R.copy()
+            minus_r.scale(-1.0)
+            rhs = [(minus_r, xD.copy())]
+            if control is not None:
+                rhs.append((s.f_ref, s.bc_increment(0.0, dlam_ref=True).copy()))
+            bs = s.eliminate(A, rhs)
+            ok = self.solver.solve(A, bs, s.du[: len(bs)])
+            s.timers["solve"] += time.perf_counter() - t0
+            if not ok:
+                return StepResult(False, it, lam, res, "linear solver failed")
+            du = s.du[0]
+            if control is not None:
+                c_u = self._cdot(control, self._u_sys())
+                c1 = self._cdot(control, s.du[0].array_r)
+                c2 = self._cdot(control, s.du[1].array_r)
+                if c2 == 0.0:
+                    return StepResult(False, it, lam, res, "control quantity insensitive to load")
+                dlam = (control.target - c_u - c1) / c2
+                du.axpy(dlam, s.du[1])
+                lam += dlam
+            if opt.line_search and control is None and it > 0:
+                self._line_search(du, lam, rnorm, free)
+            else:
+                s.add_increment(du)
+        return StepResult(False, opt.max_iterations, lam, res, "maximum Newton iterations")
+
+    def _u_sys(self) -> np.ndarray:
+        """Owned values of all unknowns in system (owned) order."""
+        s = self.sys
+        return np.concatenate([f.x.array[: s.n_owned[k]] for k, f in enumerate(s.fields)])
+
+    def _line_search(self, du, lam: float, r0: float, free: np.ndarray) -> float:
+        """Backtracking on ``||R_free||``: halve ``alpha`` on the free rows while the residual
+        does not decrease (constrained rows always take the full increment)."""
+        s = self.sys
+        d_bc = du.copy()
+        d_bc.array[free] = 0.0
+        d_free = du.copy()
+        d_free.array[~free] = 0.0
+        s.add_increment(d_bc)
+        alpha, applied = 1.0, 0.0
+        for _ in range(self.opt.line_search_steps):
+            s.add_increment(d_free, alpha - applied)
+            applied = alpha
+            if self._update_state() == 0:
+                r = s.residual(lam).array_r
+                if s.norm(r[free]) < r0:
+                    break
+            alpha *= 0.5
+        # leave the fields at u + d_bc + applied * d_free, tell the caller nothing is left
+        du.zeroEntries()
+        return 0.0

@@ -1,0 +1,136 @@
+"""ParaView output (XDMF time series) and restart checkpoints.
+
+``fields.xdmf`` (+ ``.h5``) holds, at every written step (time = step number), the
+displacement ``u`` (P1; P2 solutions are interpolated) and DG0 cell fields (volume averages
+over the cell's quadrature points): ``D``, ``theta``, ``eps_f`` (tensor), ``eps_f_max``
+(its largest principal value), ``eps``, ``sig`` (tensors), ``crack_opening``
+(``h * eps_f_max``, continuum spec §3) and the static fields ``h``, ``eps0``, ``B0``,
+``material``. Couplings write their functions to ``<name>.xdmf`` (one file per mesh).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import dolfinx
+import numpy as np
+from dolfinx.io import XDMFFile
+
+from qfwall.material import layout as L
+from qfwall.material.kernel import theta_of_state
+
+_T = np.array([[0, 5, 4], [5, 1, 3], [4, 3, 2]])  # Mandel index of tensor entry (i, j)
+_S = np.where(np.arange(9).reshape(3, 3) // 3 == np.arange(9).reshape(3, 3) % 3, 1.0,
+              1.0 / np.sqrt(2.0))
+
+
+def mandel_to_tensor(m: np.ndarray) -> np.ndarray:
+    """(n, 6) Mandel -> (n, 3, 3) tensors."""
+    return m[:, _T] * _S
+
+
+class FieldWriter:
+    """Writes the displacement and the cell fields of a :class:`~qfwall.fem.problem.Problem`."""
+
+    def __init__(self, path: Path, problem, couplings=()):
+        self.p = problem
+        msh = problem.mesh
+        self.comm = msh.comm
+        gdim = msh.geometry.dim
+        self.file = XDMFFile(self.comm, str(path), "w")
+        self.file.write_mesh(msh)
+        self.V1 = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (gdim,)))
+        self.u1 = dolfinx.fem.Function(self.V1, name="u")
+        S0 = dolfinx.fem.functionspace(msh, ("DG", 0))
+        T0 = dolfinx.fem.functionspace(msh, ("DG", 0, (3, 3)))
+        self.scalars = {k: dolfinx.fem.Function(S0, name=k) for k in
+                        ("D", "theta", "eps_f_max", "crack_opening", "h", "eps0", "B0",
+                         "material")}
+        self.tensors = {k: dolfinx.fem.Function(T0, name=k) for k in ("eps_f", "eps", "sig")}
+        tdim = msh.topology.dim
+        self.n_owned = msh.topology.index_map(tdim).size_local
+        self.dof0 = S0.dofmap.list[: self.n_owned, 0]
+        self.coupling_files = []
+        for c in couplings:
+            funcs = c.output_fields()
+            if funcs:
+                by_mesh: dict[int, list] = {}
+                for f in funcs.values():
+                    by_mesh.setdefault(id(f.function_space.mesh), []).append(f)
+                for j, fs in enumerate(by_mesh.values()):
+                    name = c.name if j == 0 else f"{c.name}_{j}"
+                    fx = XDMFFile(self.comm, str(path.parent / f"{name}.xdmf"), "w")
+                    fx.write_mesh(fs[0].function_space.mesh)
+                    self.coupling_files.append((fx, fs))
+
+    def _set(self, f: dolfinx.fem.Function, values: np.ndarray) -> None:
+        bs = f.function_space.dofmap.index_map_bs
+        f.x.array.reshape(-1, bs)[self.dof0] = values[: self.n_owned].reshape(self.n_owned, bs)
+        f.x.scatter_forward()
+
+    def write(self, t: float) -> None:
+        p = self.p
+        q = p.state
+        st = q.state
+        self.u1.interpolate(p.u)
+        theta = np.zeros(q.n)
+        theta_of_state(st, q.props, theta)
+        avg = q.cell_average
+        ef = mandel_to_tensor(avg(st[:, L.EPS_F]))
+        ef_max = np.linalg.eigvalsh(ef)[:, -1]
+        h = p.cell_fields["h"]
+        values = {"D": avg(st[:, L.D]), "theta": avg(theta), "eps_f_max": ef_max,
+                  "crack_opening": h * ef_max}
+        for k in ("h", "eps0", "B0", "material"):
+            values[k] = p.cell_fields[k]
+        for k, v in values.items():
+            self._set(self.scalars[k], np.asarray(v).reshape(-1))
+        self._set(self.tensors["eps_f"], ef.reshape(-1, 9))
+        self._set(self.tensors["eps"], mandel_to_tensor(avg(st[:, L.EPS])).reshape(-1, 9))
+        self._set(self.tensors["sig"], mandel_to_tensor(avg(st[:, L.SIG])).reshape(-1, 9))
+        self.file.write_function(self.u1, t)
+        for f in (*self.scalars.values(), *self.tensors.values()):
+            self.file.write_function(f, t)
+        for fx, fs in self.coupling_files:
+            for f in fs:
+                fx.write_function(f, t)
+
+    def close(self) -> None:
+        self.file.close()
+        for fx, _ in self.coupling_files:
+            fx.close()
+
+
+def save_checkpoint(path: Path, problem, couplings, meta: dict) -> None:
+    """Per-rank ``checkpoint_r<rank>.npz``: fields, committed state, driver ``meta``."""
+    s = problem.system
+    data = {f"field{k}": f.x.array.copy() for k, f in enumerate(s.fields)}
+    data["state"] = problem.state.state
+    data["f_ref_norm"] = np.array([s.norm(s.f_ref.array_r)])
+    for c in couplings:
+        for k, v in c.checkpoint().items():
+            data[f"c_{c.name}_{k}"] = v
+    data["meta_keys"] = np.array(list(meta.keys()))
+    data["meta_values"] = np.array([float(v) for v in meta.values()])
+    data["nranks"] = np.array([problem.mesh.comm.size])
+    tmp = path.parent / (path.name + ".tmp.npz")
+    np.savez(tmp, **data)
+    tmp.replace(path)
+
+
+def load_checkpoint(path: Path, problem, couplings) -> dict:
+    if not path.is_file():
+        raise FileNotFoundError(f"restart: checkpoint {str(path)!r} not found")
+    data = np.load(path)
+    if int(data["nranks"][0]) != problem.mesh.comm.size:
+        raise ValueError(f"restart: checkpoint written on {int(data['nranks'][0])} ranks, "
+                         f"this run has {problem.mesh.comm.size}")
+    s = problem.system
+    for k, f in enumerate(s.fields):
+        f.x.array[:] = data[f"field{k}"]
+    problem.state.state[:] = data["state"]
+    problem.state.trial[:] = data["state"]
+    for c in couplings:
+        prefix = f"c_{c.name}_"
+        c.restore({k[len(prefix):]: data[k] for k in data.files if k.startswith(prefix)})
+    return dict(zip([str(k) for k in data["meta_keys"]], data["meta_values"].tolist(), strict=True))

@@ -1,0 +1,213 @@
+"""Material state at quadrature points: strain interpolation, kernel calls, commit/revert.
+
+Points are ordered cell by cell over all local cells (owned then ghost, the mesh' local
+cell order): point ``p = c * nq + q``. Ghost cells are evaluated too (their displacement is
+up to date after a scatter) so the quadrature functions used in the forms need no scatter;
+their integration weights are 0, so integrals over points count every cell once.
+
+Stress ``sig`` (6 Mandel components) and tangent ``C`` (36 components, row-major
+``C[6*i+j] = dsig_i/deps_j``) live in ``basix.ufl.quadrature_element`` functions read by the
+residual and Jacobian forms (:mod:`qfwall.fem.forms`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import basix.ufl
+import dolfinx
+import numba
+import numpy as np
+import ufl
+from mpi4py import MPI
+
+from qfwall.material import layout as L
+
+SQRT2 = np.sqrt(2.0)
+
+
+def mandel_strain(u) -> ufl.core.expr.Expr:
+    """Small strain of ``u`` as a Mandel 6-vector (plane strain: zz, yz, xz = 0)."""
+    e = ufl.sym(ufl.grad(u))
+    s = SQRT2
+    if e.ufl_shape[0] == 2:
+        return ufl.as_vector([e[0, 0], e[1, 1], 0.0, 0.0, 0.0, s * e[0, 1]])
+    return ufl.as_vector([e[0, 0], e[1, 1], e[2, 2], s * e[1, 2], s * e[0, 2], s * e[0, 1]])
+
+
+@numba.njit(cache=True)
+def elastic_update(eps, state_n, props, sig, tangent, state_new, status):  # pragma: no cover
+    """Linear elasticity with the kernel's signature (elastic regions: no damage state).
+
+    ``sig = C eps`` with ``C = 2G I + lambda m m^T`` in Mandel form; updates ``sig``, ``eps``
+    and ``w_ext`` (trapezoid) in ``state_new``; ``D`` stays 0. Returns the failed count.
+    """
+    n = eps.shape[0]
+    for p in range(n):
+        E = props[p, L.P_E]
+        nu = props[p, L.P_NU]
+        lam = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
+        two_g = E / (1.0 + nu)
+        tr = eps[p, 0] + eps[p, 1] + eps[p, 2]
+        for j in range(L.NSTATE):
+            state_new[p, j] = state_n[p, j]
+        for i in range(6):
+            sig[p, i] = two_g * eps[p, i] + (lam * tr if i < 3 else 0.0)
+            for j in range(6):
+                tangent[p, i, j] = (two_g if i == j else 0.0) + (lam if (i < 3 and j < 3) else 0.0)
+        dw = 0.0
+        for i in range(6):
+            dw += 0.5 * (state_n[p, 20 + i] + sig[p, i]) * (eps[p, i] - state_n[p, 26 + i])
+            state_new[p, 20 + i] = sig[p, i]
+            state_new[p, 26 + i] = eps[p, i]
+        state_new[p, L.W_EXT] = state_n[p, L.W_EXT] + dw
+        status[p] = 0
+    return 0
+
+
+def damage_kernel() -> Callable:
+    """The law's kernel ``qfwall.material.kernel.update`` (imported when first needed)."""
+    from qfwall.material.kernel import update
+
+    return update
+
+
+def quadrature_degree(cell: dolfinx.mesh.CellType, degree: int) -> int:
+    """Default rule: exact for the P-``degree`` stiffness of affine cells.
+
+    Simplices: ``2 (p - 1)`` (>= 1; one point for P1 tetrahedra); quadrilaterals and
+    hexahedra: ``2 p`` (2x2x2 for P1 hexahedra, full integration, no hourglass modes).
+    """
+    if cell in (dolfinx.mesh.CellType.quadrilateral, dolfinx.mesh.CellType.hexahedron):
+        return 2 * degree
+    return max(1, 2 * (degree - 1))
+
+
+class QuadratureState:
+    """State of the law at all quadrature points of the local cells, with commit/revert.
+
+    ``props`` (points, NPROPS) and ``elastic`` (points,) bool come from the problem setup;
+    ``kernel`` is the damage kernel (default: the law). ``state`` is committed,
+    ``trial`` the state of the current iterate.
+    """
+
+    def __init__(self, u: dolfinx.fem.Function, qdeg: int, props: np.ndarray,
+                 elastic: np.ndarray, kernel: Callable | None = None):
+        msh = u.function_space.mesh
+        self.mesh = msh
+        tdim = msh.topology.dim
+        self.num_cells = (msh.topology.index_map(tdim).size_local
+                          + msh.topology.index_map(tdim).num_ghosts)
+        self.num_owned_cells = msh.topology.index_map(tdim).size_local
+        cell = msh.basix_cell()
+        self.qdeg = qdeg
+        Qe6 = basix.ufl.quadrature_element(cell, value_shape=(6,), degree=qdeg)
+        Qe36 = basix.ufl.quadrature_element(cell, value_shape=(36,), degree=qdeg)
+        Qe1 = basix.ufl.quadrature_element(cell, value_shape=(), degree=qdeg)
+        self.Q6 = dolfinx.fem.functionspace(msh, Qe6)
+        self.Q36 = dolfinx.fem.functionspace(msh, Qe36)
+        self.Q1 = dolfinx.fem.functionspace(msh, Qe1)
+        ipts = self.Q6.element.interpolation_points()
+        self.nq = ipts.shape[0]
+        self.n = self.num_cells * self.nq
+        self.sig = dolfinx.fem.Function(self.Q6, name="sig_q")
+        self.C = dolfinx.fem.Function(self.Q36, name="C_q")
+        self.dx = ufl.Measure("dx", domain=msh,
+                              metadata={"quadrature_degree": qdeg, "quadrature_scheme": "default"})
+        self.cells = np.arange(self.num_cells, dtype=np.int32)
+        self.strain_expr = dolfinx.fem.Expression(mandel_strain(u), ipts)
+        self.u = u
+        # point p -> dof of the scalar quadrature space (vector spaces use bs 6 / 36)
+        self.qdofs = self.Q1.dofmap.list[: self.num_cells].reshape(-1).astype(np.int64)
+        if props.shape != (self.n, L.NPROPS):
+            raise ValueError(f"props shape {props.shape}, expected {(self.n, L.NPROPS)}")
+        self.props = np.ascontiguousarray(props)
+        self.elastic = np.asarray(elastic, dtype=bool)
+        self.idx_el = np.flatnonzero(self.elastic)
+        self.idx_dm = np.flatnonzero(~self.elastic)
+        self._kernel = kernel
+        self.state = np.zeros((self.n, L.NSTATE))
+        self.trial = self.state.copy()
+        self.eps = np.zeros((self.n, 6))
+        self.sig_pts = np.zeros((self.n, 6))
+        self.tan_pts = np.zeros((self.n, 6, 6))
+        self.status = np.zeros(self.n, dtype=np.int32)
+        # integration weight (quadrature weight x |det J|) of each point; 0 on ghost cells
+        v = ufl.TestFunction(self.Q1)
+        wq = dolfinx.fem.assemble_vector(dolfinx.fem.form(v * self.dx))
+        self.weights = wq.array[self.qdofs].copy()
+        self.weights[self.num_owned_cells * self.nq:] = 0.0
+        self.timers = {"strain": 0.0, "kernel": 0.0}
+
+    @property
+    def kernel(self) -> Callable:
+        if self._kernel is None:
+            self._kernel = damage_kernel()
+        return self._kernel
+
+    def cell_of_point(self) -> np.ndarray:
+        return np.repeat(np.arange(self.num_cells), self.nq)
+
+    def update(self) -> int:
+        """Trial state from the current ``u``: strain, kernel, stress/tangent functions.
+
+        Returns the number of points whose kernel status is not OK on this rank.
+        """
+        t0 = time.perf_counter()
+        vals = self.strain_expr.eval(self.mesh, self.cells)
+        self.eps[:] = vals.reshape(self.n, 6)
+        t1 = time.perf_counter()
+        if self.idx_dm.size == self.n:
+            self.kernel(self.eps, self.state, self.props, self.sig_pts, self.tan_pts,
+                        self.trial, self.status)
+        else:
+            for idx, kern in ((self.idx_dm, None), (self.idx_el, elastic_update)):
+                if idx.size == 0:
+                    continue
+                kern = kern or self.kernel
+                sig = np.empty((idx.size, 6))
+                tan = np.empty((idx.size, 6, 6))
+                trial = np.empty((idx.size, L.NSTATE))
+                st = np.zeros(idx.size, dtype=np.int32)
+                kern(self.eps[idx], self.state[idx], self.props[idx], sig, tan, trial, st)
+                self.sig_pts[idx] = sig
+                self.tan_pts[idx] = tan
+                self.trial[idx] = trial
+                self.status[idx] = st
+        failed = int(np.count_nonzero(self.status != L.OK))
+        finite = np.isfinite(self.sig_pts).all() and np.isfinite(self.tan_pts).all()
+        if failed == 0 and not finite:
+            failed = max(1, int(np.count_nonzero(~np.isfinite(self.sig_pts).all(axis=1))))
+        self.sig.x.array.reshape(-1, 6)[self.qdofs] = self.sig_pts
+        self.C.x.array.reshape(-1, 36)[self.qdofs] = self.tan_pts.reshape(self.n, 36)
+        t2 = time.perf_counter()
+        self.timers["strain"] += t1 - t0
+        self.timers["kernel"] += t2 - t1
+        return failed
+
+    def commit(self) -> None:
+        self.state[:] = self.trial
+
+    def revert(self) -> None:
+        self.trial[:] = self.state
+
+    def integral(self, values: np.ndarray, comm: MPI.Comm | None = None) -> float:
+        """Integral over the domain of a per-point quantity (summed over ranks)."""
+        local = float(np.dot(self.weights, values))
+        return (comm or self.mesh.comm).allreduce(local, op=MPI.SUM)
+
+    def energies(self) -> dict[str, float]:
+        """Committed energies integrated over the domain (J), one per mechanism."""
+        s = self.state
+        return {"w_ext_total": self.integral(s[:, L.W_EXT]),
+                "w_D_total": self.integral(s[:, L.W_D]),
+                "w_mu_total": self.integral(s[:, L.W_MU])}
+
+    def cell_average(self, values: np.ndarray) -> np.ndarray:
+        """Volume average over each local cell of per-point values (points, ...) -> (cells, ...)."""
+        w = self.weights.reshape(self.num_cells, self.nq)
+        v = values.reshape(self.num_cells, self.nq, -1)
+        vol = w.sum(axis=1)
+        vol[vol == 0.0] = 1.0
+        return np.einsum("cq,cqk->ck", w, v) / vol[:, None]

@@ -1,0 +1,216 @@
+"""The assembled nonlinear system ``R(u, extra; lambda) = f_int - f_ext`` and its tangent.
+
+Unknowns ``[u, *extra]`` (extra fields from couplings, see :mod:`qfwall.fem.coupling`).
+The continuum part is ``f_int = int sig(eps(u)) : eps(v) dx`` with ``sig`` and the tangent
+from the quadrature state (:mod:`qfwall.fem.state`); the external force is
+``f_ext = lambda f_ref + f_fixed`` (tractions and point forces scaled by the load factor,
+plus prestress held constant). Dirichlet conditions ``u_D = lambda g_ref + g_fixed`` are
+imposed on the Newton increment by row/column elimination after all contributions
+(``MatZeroRowsColumns`` with a manual lifting ``b -= A x_D``), so couplings may add on
+constrained dofs freely.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import dolfinx
+import dolfinx.fem.petsc as fpetsc
+import numpy as np
+import ufl
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from qfwall.fem.coupling import BlockLayout, Coupling
+from qfwall.fem.state import QuadratureState, mandel_strain
+
+
+@dataclass
+class Dirichlet:
+    """Prescribed values on local unrolled dofs of field ``field``: ``lambda*ref + fixed``."""
+
+    field: int
+    dofs: np.ndarray  # local unrolled dofs (owned and ghost)
+    ref: np.ndarray  # value per dof multiplied by the load factor
+    fixed: np.ndarray  # value per dof held constant
+
+
+class System:
+    """Forms, matrix, vectors and the dof bookkeeping of the coupled problem."""
+
+    def __init__(self, u: dolfinx.fem.Function, qstate: QuadratureState,
+                 couplings: list[Coupling] | None = None):
+        self.u = u
+        self.V = u.function_space
+        self.q = qstate
+        self.comm = self.V.mesh.comm
+        self.couplings = list(couplings or [])
+        v = ufl.TestFunction(self.V)
+        du = ufl.TrialFunction(self.V)
+        Cm = ufl.as_matrix([[qstate.C[6 * i + j] for j in range(6)] for i in range(6)])
+        F = ufl.inner(qstate.sig, mandel_strain(v)) * qstate.dx
+        J = ufl.inner(ufl.dot(Cm, mandel_strain(du)), mandel_strain(v)) * qstate.dx
+        self.fields: list[dolfinx.fem.Function] = [u]
+        self.coupling_fields: list[list[int]] = []
+        for c in self.couplings:
+            idx = [0]
+            for W in c.spaces(self.V):
+                idx.append(len(self.fields))
+                self.fields.append(dolfinx.fem.Function(W, name=f"{c.name}_{len(idx) - 1}"))
+            c.field_indices = idx
+            self.coupling_fields.append(idx)
+        self.spaces = [f.function_space for f in self.fields]
+        self.block = len(self.fields) > 1
+        if self.block:
+            Ls, diag = [dolfinx.fem.form(F)], [dolfinx.fem.form(J)]
+            for W in self.spaces[1:]:
+                s, t = ufl.TestFunction(W), ufl.TrialFunction(W)
+                dxw = ufl.Measure("dx", domain=W.mesh)
+                zero = dolfinx.fem.Constant(W.mesh, 0.0)
+                Ls.append(dolfinx.fem.form(zero * _sum(s) * dxw))
+                diag.append(dolfinx.fem.form(zero * ufl.inner(t, s) * dxw))
+            n = len(self.fields)
+            self.a = [[diag[i] if i == j else None for j in range(n)] for i in range(n)]
+            self.L = Ls
+            self.A = fpetsc.create_matrix_block(self.a)
+            self.b = fpetsc.create_vector_block(self.L)
+        else:
+            self.a = dolfinx.fem.form(J)
+            self.L = dolfinx.fem.form(F)
+            self.A = fpetsc.create_matrix(self.a)
+            self.b = fpetsc.create_vector(self.L)
+        self.A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+        self.layout = BlockLayout(self.spaces, self.A)
+        self.n_owned = [self.layout.num_owned(k) for k in range(len(self.fields))]
+        self.own_off = np.concatenate([[0], np.cumsum(self.n_owned)]).astype(int)
+        self.f_ref = self.b.duplicate()
+        self.f_fixed = self.b.duplicate()
+        for vec in (self.f_ref, self.f_fixed):
+            vec.zeroEntries()
+        self.x_D = self.A.createVecRight()
+        self.du = [self.A.createVecRight() for _ in range(2)]
+        self.dirichlet: list[Dirichlet] = []
+        for c in self.couplings:
+            extra = [self.spaces[k] for k in c.field_indices[1:]]
+            for bc in c.bcs(extra):
+                k = next(k for k in c.field_indices[1:]
+                         if bc.function_space.contains(self.spaces[k])
+                         or self.spaces[k].contains(bc.function_space))
+                dofs = bc.dof_indices()[0]
+                self.add_dirichlet(k, dofs, np.zeros(dofs.size), np.zeros(dofs.size))
+        self.timers = {"assembly": 0.0, "solve": 0.0}
+
+    # --- loads and constraints --------------------------------------------------------
+    def add_dirichlet(self, field: int, dofs: np.ndarray, ref: np.ndarray,
+                      fixed: np.ndarray) -> None:
+        self.dirichlet.append(Dirichlet(field, np.asarray(dofs, np.int32), np.asarray(ref, float),
+                                        np.asarray(fixed, float)))
+        self._rows = None
+
+    def add_force(self, owned_values: np.ndarray, loaded: bool) -> None:
+        """Add a field-0 force vector (owned unrolled dofs of u) to ``f_ref`` or ``f_fixed``."""
+        vec = self.f_ref if loaded else self.f_fixed
+        vec.array[: self.n_owned[0]] += owned_values
+
+    def _bc_rows(self) -> tuple[np.ndarray, list]:
+        """Owned global rows of all Dirichlet dofs, and (system-local owned index, bc, mask)."""
+        if getattr(self, "_rows", None) is None:
+            rows, parts = [], []
+            for bc in self.dirichlet:
+                own = bc.dofs < self.n_owned[bc.field]
+                rows.append(self.layout.global_index(bc.field, bc.dofs[own]))
+                parts.append((self.own_off[bc.field] + bc.dofs[own], bc, own))
+            self._rows = (np.concatenate(rows).astype(PETSc.IntType) if rows
+                          else np.zeros(0, PETSc.IntType), parts)
+        return self._rows
+
+    def free_mask(self) -> np.ndarray:
+        """Owned system rows that are not constrained (bool)."""
+        mask = np.ones(self.own_off[-1], dtype=bool)
+        for idx, _, _ in self._bc_rows()[1]:
+            mask[idx] = False
+        return mask
+
+    # --- assembly ------------------------------------------------------------------------
+    def residual(self, lam: float) -> PETSc.Vec:
+        """``R = f_int - lambda f_ref - f_fixed`` at the current trial state (owned rows)."""
+        t0 = time.perf_counter()
+        b = self.b
+        with b.localForm() as bl:
+            bl.set(0.0)
+        if self.block:
+            fpetsc.assemble_vector_block(b, self.L, self.a, bcs=[])
+        else:
+            fpetsc.assemble_vector(b, self.L)
+            b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        for c in self.couplings:
+            c.assemble([self.fields[k] for k in c.field_indices], self.layout, None, b)
+        b.assemble()
+        b.axpy(-lam, self.f_ref)
+        b.axpy(-1.0, self.f_fixed)
+        self.timers["assembly"] += time.perf_counter() - t0
+        return b
+
+    def jacobian(self) -> PETSc.Mat:
+        t0 = time.perf_counter()
+        A = self.A
+        A.zeroEntries()
+        if self.block:
+            fpetsc.assemble_matrix_block(A, self.a, bcs=[])
+        else:
+            fpetsc.assemble_matrix(A, self.a)
+        for c in self.couplings:
+            c.assemble([self.fields[k] for k in c.field_indices], self.layout, A, None)
+        A.assemble()
+        self.timers["assembly"] += time.perf_counter() - t0
+        return A
+
+    # --- Dirichlet elimination -------------------------------------------------------------
+    def bc_increment(self, lam: float, dlam_ref: bool = False) -> PETSc.Vec:
+        """``x_D``: target minus current value on constrained rows (or ``ref`` if dlam_ref)."""
+        x = self.x_D
+        x.zeroEntries()
+        arr = x.array
+        for idx, bc, own in self._bc_rows()[1]:
+            if dlam_ref:
+                arr[idx] = bc.ref[own]
+            else:
+                cur = self.fields[bc.field].x.array[bc.dofs[own]]
+                arr[idx] = lam * bc.ref[own] + bc.fixed[own] - cur
+        return x
+
+    def eliminate(self, A: PETSc.Mat, rhs: list[tuple[PETSc.Vec, PETSc.Vec]]) -> list[PETSc.Vec]:
+        """For each ``(b, x_D)``: ``b -= A x_D`` on free rows, ``b = x_D`` on constrained rows;
+        then zero the constrained rows/columns of ``A`` with 1 on the diagonal."""
+        rows, parts = self._bc_rows()
+        out = []
+        for b, xD in rhs:
+            r = A.createVecLeft()
+            r.array[:] = b.array_r[: self.own_off[-1]]
+            tmp = A.createVecLeft()
+            A.mult(xD, tmp)
+            r.axpy(-1.0, tmp)
+            for idx, _, _ in parts:
+                r.array[idx] = xD.array_r[idx]
+            out.append(r)
+        A.zeroRowsColumns(rows, 1.0)
+        return out
+
+    # --- unknowns --------------------------------------------------------------------------
+    def add_increment(self, du: PETSc.Vec, scale: float = 1.0) -> None:
+        arr = du.array_r
+        for k, f in enumerate(self.fields):
+            f.x.array[: self.n_owned[k]] += scale * arr[self.own_off[k]: self.own_off[k + 1]]
+            f.x.scatter_forward()
+
+    def owned_sum(self, vec_array: np.ndarray, rows: np.ndarray) -> float:
+        return self.comm.allreduce(float(np.sum(vec_array[rows])), op=MPI.SUM)
+
+    def norm(self, arr: np.ndarray) -> float:
+        return float(np.sqrt(self.comm.allreduce(float(np.dot(arr, arr)), op=MPI.SUM)))
+
+
+def _sum(s):
+    """Sum of the components of a test function (scalar or vector), for zero forms."""
+    return s if s.ufl_shape == () else sum(s[i] for i in range(s.ufl_shape[0]))
