@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+#: relative yield tolerance of the return map (round-off of E eps is ~1e-15 sigma_y)
+YIELD_TOL = 1e-10
 #: table 5.2b of the thesis (Rivillon & Gabs 2011); nu and eps_u assumed (standard values)
 TABLE_5_2 = {"E": 169.7e9, "fy": 555.0e6, "fu": 641.8e6, "eps_u": 0.10, "nu": 0.3}
 
@@ -76,11 +78,15 @@ def return_map(eps: float, eps_p: float, p: float, E: float, fy: float, H: float
     """Radial return of the 1D linear isotropic hardening law (backward Euler).
 
     Returns ``(sigma, Et, eps_p_new, p_new)`` with ``Et = d sigma / d eps`` the consistent
-    tangent: ``E`` if elastic, ``E H / (E + H)`` if plastic.
+    tangent: ``E`` if elastic, ``E H / (E + H)`` if plastic. A state on the yield surface
+    up to round-off (``f <= YIELD_TOL sigma_y``, e.g. the committed state itself) is
+    elastic, so a Newton step starting there uses the elastic tangent (no plastic/elastic
+    cycling on unloading).
     """
     sig_tr = E * (eps - eps_p)
-    f = abs(sig_tr) - (fy + H * p)
-    if f <= 0.0:
+    sy = fy + H * p
+    f = abs(sig_tr) - sy
+    if f <= YIELD_TOL * sy:
         return sig_tr, E, eps_p, p
     dp = f / (E + H)
     s = 1.0 if sig_tr > 0.0 else -1.0

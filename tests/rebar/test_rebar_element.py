@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import assemble, line_dofs
+from rebar_helpers import assemble, line_dofs
 
 from qfwall.rebar.family import BarElements, BarFamily
 from qfwall.rebar.section import circular_section, shear_factor_circle

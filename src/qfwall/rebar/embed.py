@@ -1,0 +1,290 @@
+"""Rebars embedded along mesh edges with perfect bond: the :class:`RebarCoupling`.
+
+Implements :class:`qfwall.fem.coupling.Coupling`. The bars are edges of the concrete mesh
+(a meshtag of dimension 1, one or more tag values per :class:`BarFamily`):
+
+- translations of a bar node ARE the concrete displacement dofs at the edge's vertex
+  (perfect bond, thesis ch. 5 §3.2 "L'interface entre l'acier et le béton est considérée
+  parfaite"); the displacement space must be P1 (one node per vertex);
+- rotations are one extra unknown field, a P1 vector field on the 1D submesh of all rebar
+  edges (``dolfinx.mesh.create_submesh(msh, 1, edges)``), only when a family is a beam;
+- rotations of submesh vertices touched by no beam element (truss-only nodes) are fixed by
+  Dirichlet conditions (:meth:`RebarCoupling.bcs`);
+- torsion is anchored: at a vertex where all incident beam elements are parallel (an end
+  or an interior node of a straight bar, found over all ranks), the twist ``theta . t`` is
+  held by a rotational spring ``k = sum over incident elements of G J / L``. A straight
+  bar's twist is uncoupled from its axial, bending and shear response (small strains), so
+  this only removes the twist mode of a bar that nothing else restrains; at a vertex where
+  bars of different directions meet, the twist of one is the bending rotation of the other
+  and nothing is added.
+
+Each element is evaluated on the rank that owns its parent edge. Contributions enter the
+Newton's matrix through ``A.setValuesLocalRCV`` (local indices of the :class:`BlockLayout`,
+ADD_VALUES) and its residual through global indices (``BlockLayout.lgmap``); sign
+convention of :mod:`qfwall.fem.coupling` (internal force added to ``b``, tangent to ``A``).
+The u-theta blocks are outside the continuum's sparsity pattern: the Newton sets
+``MAT_NEW_NONZERO_ALLOCATION_ERR`` false (see coupling.py), so they are allocated at the
+first assembly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import dolfinx
+import numpy as np
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from qfwall.fem.coupling import BlockLayout, Coupling
+
+from .element import OUT_EPS_MAX, OUT_EPS_P, OUT_N
+from .family import BarElements, BarFamily
+
+
+def vertex_to_node(V: dolfinx.fem.FunctionSpace) -> np.ndarray:
+    """Node (block dof) of each local vertex of a P1 space (-1 for vertices without one)."""
+    msh = V.mesh
+    tdim = msh.topology.dim
+    msh.topology.create_connectivity(tdim, 0)
+    c2v = msh.topology.connectivity(tdim, 0)
+    nv = msh.topology.index_map(0).size_local + msh.topology.index_map(0).num_ghosts
+    dofs = V.dofmap.list
+    ncell = dofs.shape[0]
+    nvc = c2v.offsets[1] - c2v.offsets[0]
+    out = np.full(nv, -1, dtype=np.int32)
+    out[c2v.array[: ncell * nvc].reshape(ncell, nvc)] = dofs[:, :nvc]
+    return out
+
+
+class RebarCoupling(Coupling):
+    """Bar families embedded along tagged edges of ``msh`` (see module docstring).
+
+    ``edge_tags``: meshtags of dimension 1 on ``msh`` covering (at least) the owned rebar
+    edges of every rank; ``families``: ``[(BarFamily, tag values), ...]``.
+    """
+
+    def __init__(self, msh: dolfinx.mesh.Mesh, edge_tags: dolfinx.mesh.MeshTags,
+                 families: Sequence[tuple[BarFamily, Sequence[int]]], name: str = "rebar"):
+        if edge_tags.dim != 1:
+            raise ValueError(f"rebar edge_tags: dimension {edge_tags.dim}, expected 1 (edges)")
+        if not families:
+            raise ValueError("rebar: no bar family given")
+        self.name = name
+        self.msh = msh
+        self.comm = msh.comm
+        msh.topology.create_entities(1)
+        msh.topology.create_connectivity(1, 0)
+        self.n_owned_edges = msh.topology.index_map(1).size_local
+        self.families: list[BarFamily] = []
+        self._edges: list[np.ndarray] = []  # owned parent edges per family
+        all_edges = []
+        for fam, tags in families:
+            tags = [int(t) for t in np.atleast_1d(tags)]
+            e = np.unique(np.concatenate([edge_tags.find(t) for t in tags]).astype(np.int32))
+            n_glob = self.comm.allreduce(int(np.sum(e < self.n_owned_edges)), op=MPI.SUM)
+            if n_glob == 0:
+                raise ValueError(f"rebar family {fam.name!r}: edge tags {tags} select no edge "
+                                 f"(tag values present: {sorted(set(edge_tags.values))})")
+            self.families.append(fam)
+            self._edges.append(e[e < self.n_owned_edges])
+            all_edges.append(e)
+        self.has_rotations = any(f.has_rotations for f in self.families)
+        edges = np.unique(np.concatenate(all_edges)).astype(np.int32)
+        self.submesh, self.entity_map, self.vertex_map, _ = dolfinx.mesh.create_submesh(
+            msh, 1, edges)
+        tdim_s = self.submesh.topology.dim
+        self.submesh.topology.create_connectivity(tdim_s, 0)
+        self._sub_cell = np.full(msh.topology.index_map(1).size_local
+                                 + msh.topology.index_map(1).num_ghosts, -1, dtype=np.int32)
+        self._sub_cell[self.entity_map] = np.arange(self.entity_map.size, dtype=np.int32)
+        self.bars: list[BarElements] = []
+        self.W: dolfinx.fem.FunctionSpace | None = None
+        self._index_cache: tuple | None = None
+        self._anchor = (np.zeros(0, np.int32), np.zeros((0, 3)), np.zeros(0))
+        Q = dolfinx.fem.functionspace(self.submesh, ("DG", 0))
+        self._out = {k: dolfinx.fem.Function(Q, name=f"{name}_{k}")
+                     for k in ("N", "eps_p", "eps_max")}
+
+    # --- Coupling protocol ---------------------------------------------------------------
+    def spaces(self, V: dolfinx.fem.FunctionSpace) -> list[dolfinx.fem.FunctionSpace]:
+        if V.mesh is not self.msh:
+            raise ValueError("rebar: the displacement space is not on the mesh of the edge tags")
+        degree = V.ufl_element().degree
+        if degree != 1 or V.dofmap.index_map_bs != 3:
+            raise ValueError(f"rebar: displacement space of degree {degree} and block size "
+                             f"{V.dofmap.index_map_bs}; perfect bond at vertices needs P1 3D")
+        self.V = V
+        v2n = vertex_to_node(V)
+        c2v = self.msh.topology.connectivity(1, 0)
+        xdof = V.tabulate_dof_coordinates()
+        if self.has_rotations:
+            self.W = dolfinx.fem.functionspace(self.submesh, ("Lagrange", 1, (3,)))
+            w2n = vertex_to_node(self.W)
+            sub_v2p = self.vertex_map
+            p2sub = np.full(v2n.size, -1, dtype=np.int32)
+            p2sub[sub_v2p] = np.arange(sub_v2p.size, dtype=np.int32)
+        self._unodes, self._rnodes = [], []
+        for fam, e in zip(self.families, self._edges, strict=True):
+            verts = c2v.array.reshape(-1, 2)[e]  # (n, 2) parent vertices a, b
+            un = v2n[verts]
+            if (un < 0).any():
+                raise ValueError(f"rebar family {fam.name!r}: edge vertex without a u node")
+            self.bars.append(BarElements(fam, xdof[un]))
+            self._unodes.append(un)
+            self._rnodes.append(w2n[p2sub[verts]] if fam.has_rotations else None)
+        if self.has_rotations:
+            self._setup_anchors()
+        return [self.W] if self.has_rotations else []
+
+    def bcs(self, spaces: list[dolfinx.fem.FunctionSpace]) -> list[dolfinx.fem.DirichletBC]:
+        """Rotations fixed at submesh vertices touched by no beam element (truss nodes)."""
+        if not self.has_rotations:
+            return []
+        W = spaces[0]
+        nodes = np.flatnonzero(self._beam_count == 0).astype(np.int32)
+        return [dolfinx.fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), nodes, W)]
+
+    def assemble(self, fields: list[dolfinx.fem.Function], layout: BlockLayout,
+                 A: PETSc.Mat | None, b: PETSc.Vec | None) -> None:
+        u = fields[0].x.array
+        th = fields[1].x.array if self.has_rotations else None
+        rows = self._matrix_rows(layout)
+        for k, bars in enumerate(self.bars):
+            if bars.n == 0:
+                continue
+            q = self._gather(k, u, th)
+            F, K = bars.evaluate(q, want_K=A is not None)
+            r = rows[k]
+            if A is not None:
+                A.setValuesLocalRCV(r, r, K.astype(PETSc.ScalarType),
+                                    addv=PETSc.InsertMode.ADD_VALUES)
+            if b is not None:
+                g = layout.lgmap.apply(r.ravel()).astype(PETSc.IntType)
+                b.setValues(g, F.ravel().astype(PETSc.ScalarType),
+                            addv=PETSc.InsertMode.ADD_VALUES)
+        nodes, t, kt = self._anchor
+        if self.has_rotations and nodes.size:
+            kth = layout.bs(self.field_indices[1])
+            idx = kth * nodes[:, None] + np.arange(3, dtype=np.int32)  # (n, 3)
+            r = layout.local_index(self.field_indices[1], idx.ravel()).reshape(-1, 3)
+            tw = np.einsum("ij,ij->i", th[idx], t)
+            if A is not None:
+                K = kt[:, None, None] * t[:, :, None] * t[:, None, :]
+                A.setValuesLocalRCV(r, r, K, addv=PETSc.InsertMode.ADD_VALUES)
+            if b is not None:
+                g = layout.lgmap.apply(r.ravel()).astype(PETSc.IntType)
+                b.setValues(g, ((kt * tw)[:, None] * t).ravel(),
+                            addv=PETSc.InsertMode.ADD_VALUES)
+
+    def commit(self) -> None:
+        for bars in self.bars:
+            bars.commit()
+        self._update_outputs()
+
+    def revert(self) -> None:
+        for bars in self.bars:
+            bars.revert()
+
+    def energies(self) -> dict[str, float]:
+        """Committed steel energies (J, summed over ranks): elastic, plastic work and its
+        split into dissipation ``fy p`` and stored hardening ``H p^2/2`` (steel.py)."""
+        keys = ("steel_elastic", "steel_dissipation", "steel_hardening", "steel_plastic_work")
+        tot = np.zeros(len(keys))
+        for bars in self.bars:
+            en = bars.energies()
+            tot += [en[k] for k in keys]
+        vals = self.comm.allreduce(tot, op=MPI.SUM)
+        return {f"w_{k}": float(v) for k, v in zip(keys, vals, strict=True)}
+
+    def output_fields(self) -> dict[str, dolfinx.fem.Function]:
+        """DG0 on the rebar submesh: axial force N (N), mean axial plastic strain, largest
+        |fibre strain| (compare with eps_u); committed values."""
+        return dict(self._out)
+
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        data = {}
+        for k, bars in enumerate(self.bars):
+            data[f"{k}_eps_p"], data[f"{k}_p"], data[f"{k}_out"] = bars.eps_p, bars.p, bars.out
+        return {key: v.copy() for key, v in data.items()}
+
+    def restore(self, data: Mapping[str, np.ndarray]) -> None:
+        for k, bars in enumerate(self.bars):
+            for attr in ("eps_p", "p", "out"):
+                v = np.asarray(data[f"{k}_{attr}"])
+                if v.shape != getattr(bars, attr).shape:
+                    raise ValueError(f"rebar restore: {k}_{attr} has shape {v.shape}, expected "
+                                     f"{getattr(bars, attr).shape} (same mesh and ranks)")
+                getattr(bars, attr)[...] = v
+            bars.revert()
+        self._update_outputs()
+
+    # --- helpers -------------------------------------------------------------------------
+    def _gather(self, k: int, u: np.ndarray, th: np.ndarray | None) -> np.ndarray:
+        un = self._unodes[k]
+        c = np.arange(3)
+        qu = u[(3 * un[:, :, None] + c).reshape(-1, 6)]
+        if self._rnodes[k] is None:
+            return qu
+        rn = self._rnodes[k]
+        return np.hstack([qu, th[(3 * rn[:, :, None] + c).reshape(-1, 6)]])
+
+    def _matrix_rows(self, layout: BlockLayout) -> list[np.ndarray]:
+        """Matrix local indices (n, ndofs) of each family's element dofs (cached)."""
+        if self._index_cache is not None and self._index_cache[0] is layout:
+            return self._index_cache[1]
+        rows = []
+        c = np.arange(3, dtype=np.int32)
+        ku = self.field_indices[0]
+        for k in range(len(self.bars)):
+            ru = layout.local_index(ku, (3 * self._unodes[k][:, :, None] + c).ravel())
+            r = ru.reshape(-1, 6)
+            if self._rnodes[k] is not None:
+                kr = self.field_indices[1]
+                rr = layout.local_index(kr, (3 * self._rnodes[k][:, :, None] + c).ravel())
+                r = np.hstack([r, rr.reshape(-1, 6)])
+            rows.append(np.ascontiguousarray(r, dtype=PETSc.IntType))
+        self._index_cache = (layout, rows)
+        return rows
+
+    def _setup_anchors(self) -> None:
+        """Per rotation node, over all ranks: number of incident beam elements, sum of
+        ``t t^T`` and of ``G J / L``; anchor the twist of nodes whose elements are parallel."""
+        imap = self.W.dofmap.index_map
+        acc = dolfinx.la.vector(imap, 11)
+        a = acc.array.reshape(-1, 11)
+        for bars, rn in zip(self.bars, self._rnodes, strict=True):
+            if rn is None or bars.n == 0:
+                continue
+            d = bars.X[:, 1] - bars.X[:, 0]
+            t = d / bars.L[:, None]
+            tt = (t[:, :, None] * t[:, None, :]).reshape(-1, 9)
+            for end in (0, 1):
+                np.add.at(a[:, 0], rn[:, end], 1.0)
+                np.add.at(a[:, 1:10], rn[:, end], tt)
+                np.add.at(a[:, 10], rn[:, end], bars.GJ / bars.L)
+        acc.scatter_reverse(dolfinx.la.InsertMode.add)
+        acc.scatter_forward()
+        a = acc.array.reshape(-1, 11)
+        self._beam_count = a[:, 0].copy()
+        n_owned = imap.size_local
+        own = np.flatnonzero(a[:n_owned, 0] > 0)
+        T = a[own, 1:10].reshape(-1, 3, 3) / a[own, 0][:, None, None]
+        lam, vec = np.linalg.eigh(T)
+        straight = lam[:, 2] > 1.0 - 1e-10  # all incident elements parallel
+        self._anchor = (own[straight].astype(np.int32), vec[straight, :, 2].copy(),
+                        a[own[straight], 10].copy())
+
+    def _update_outputs(self) -> None:
+        """Write the committed N, eps_p, eps_max of owned elements to the DG0 functions."""
+        Q = self._out["N"].function_space
+        for f in self._out.values():
+            f.x.array[:] = 0.0
+        for bars, e in zip(self.bars, self._edges, strict=True):
+            cells = self._sub_cell[e]
+            dofs = Q.dofmap.list[cells, 0]
+            np.add.at(self._out["N"].x.array, dofs, bars.out[:, OUT_N])
+            self._out["eps_p"].x.array[dofs] = bars.out[:, OUT_EPS_P]
+            self._out["eps_max"].x.array[dofs] = bars.out[:, OUT_EPS_MAX]
+        for f in self._out.values():
+            f.x.scatter_forward()
