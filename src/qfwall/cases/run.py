@@ -74,7 +74,9 @@ SCHEMA = {
     }, "prescribed displacements ([[dirichlet]])"),
     "tractions": ListOf({
         "boundary": Key(REQUIRED, "named boundary of the mesh", str),
-        "traction": Key(REQUIRED, "surface force vector (Pa)", list),
+        "traction": Key([], "surface force vector (Pa); [] = none", list),
+        "pressure": Key(0.0, "pressure p (Pa): adds the traction -p n (n outward normal)",
+                        float),
         "loaded": Key(True, "true: x load factor; false: prestress applied first and held",
                       bool),
     }, "surface tractions ([[tractions]])"),

@@ -66,6 +66,8 @@ class Newton:
         #: test hook: ``fail_hook(iteration) -> bool`` forces a failure when it returns True
         self.fail_hook: Callable[[int], bool] | None = None
         self.comm = system.comm
+        #: residual norms of every converged step (diagnostics, rate tests)
+        self.history: list[list[float]] = []
 
     def _update_state(self) -> int:
         failed = self.sys.q.update()
@@ -99,6 +101,7 @@ class Newton:
             first_ok = control is None and s.norm(xD.array_r) == 0.0
             if (it > 0 or first_ok) and rnorm <= max(opt.rtol * scale, opt.atol):
                 self.last_residual = r.copy()
+                self.history.append(res)
                 return StepResult(True, it, lam, res)
             if it == opt.max_iterations:
                 break

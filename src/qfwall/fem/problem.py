@@ -222,13 +222,15 @@ def _add_loads(p: Problem, case: dict) -> None:
     v = ufl.TestFunction(V)
     ds = ufl.Measure("ds", domain=p.mesh, subdomain_data=md.facet_tags)
     for i, t in enumerate(case["tractions"]):
-        vec = np.asarray(t["traction"], dtype=float)
+        vec = np.asarray(t["traction"] or [0.0] * gdim, dtype=float)
         if vec.size != gdim:
             raise CaseError(f"tractions[{i}].traction = {t['traction']!r}: expected {gdim} numbers")
         md.boundary_facets(t["boundary"])  # validates the name
         tc = dolfinx.fem.Constant(p.mesh, vec)
+        pc = dolfinx.fem.Constant(p.mesh, float(t["pressure"]))
+        n = ufl.FacetNormal(p.mesh)
         f = dolfinx.fem.assemble_vector(dolfinx.fem.form(
-            ufl.inner(tc, v) * ds(md.boundaries[t["boundary"]])))
+            ufl.inner(tc - pc * n, v) * ds(md.boundaries[t["boundary"]])))
         f.scatter_reverse(dolfinx.la.InsertMode.add)
         s.add_force(f.array[:n_owned], t["loaded"])
     for i, pf in enumerate(case["point_forces"]):

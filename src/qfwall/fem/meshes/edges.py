@@ -81,6 +81,7 @@ def edge_lengths(msh: dolfinx.mesh.Mesh, edges: np.ndarray) -> np.ndarray:
     """Lengths of local edges (straight, first-order geometry)."""
     if edges.size == 0:
         return np.zeros(0)
+    msh.topology.create_connectivity(1, msh.topology.dim)
     nodes = dolfinx.mesh.entities_to_geometry(msh, 1, np.asarray(edges, dtype=np.int32))
     x = msh.geometry.x[nodes]
     return np.linalg.norm(x[:, 1] - x[:, 0], axis=1)

@@ -9,7 +9,7 @@ faces (what ``occ.fragment`` of the three volumes and the bar lines would give, 
 cost of ~3000 boolean operands). Every block is transfinite and recombined: the result is a
 conforming hexahedral mesh in which every bar is a chain of mesh edges (physical curves) and
 every named point a mesh vertex (physical point). Each plane interval gets
-``max(1, round(length / size))`` elements, ``size = h`` inside the web's extent along that
+``ceil(length / size)`` elements, ``size = h`` inside the web's extent along that
 axis and ``beam_size`` outside it (beams only); being a tensor product, the beams keep the
 web's spacing where they face the web.
 

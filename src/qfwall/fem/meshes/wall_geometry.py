@@ -248,8 +248,9 @@ def _planes(layout: WallLayout) -> list[np.ndarray]:
 
 
 def interval_divisions(layout: WallLayout, h: float, h_beam: float) -> list[np.ndarray]:
-    """Elements per plane interval: ``max(1, round(length / size))``, ``size = h`` inside the
-    web's extent along that axis, ``h_beam`` outside it (beams only)."""
+    """Elements per plane interval: ``ceil(length / size)`` (so ``size`` is the largest
+    element edge, as for the ``box`` mesh kind), ``size = h`` inside the web's extent along
+    that axis, ``max(h, h_beam)`` outside it (beams only)."""
     if not h > 0:
         raise CaseError(f"mesh.size = {h!r}: must be > 0")
     if not h_beam > 0:
@@ -259,5 +260,5 @@ def interval_divisions(layout: WallLayout, h: float, h_beam: float) -> list[np.n
     for a, p in enumerate(layout.planes):
         mid = 0.5 * (p[1:] + p[:-1])
         size = np.where((mid > lo[a]) & (mid < hi[a]), h, max(h, h_beam))
-        out.append(np.maximum(1, np.floor(np.diff(p) / size + 0.5)).astype(int))
+        out.append(np.maximum(1, np.ceil(np.diff(p) / size - 1e-9)).astype(int))
     return out

@@ -1,0 +1,31 @@
+"""Helpers of the fem tests: build a case from the demo or from a dict, run it in-process."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from qfwall.cases.config import load_case, merge
+from qfwall.cases.run import resolve_case, run_case
+
+ROOT = Path(__file__).resolve().parents[2]
+DEMO = ROOT / "demos" / "bar_tension.toml"
+
+
+def bar_case(overrides: list[str] | None = None, extra: dict | None = None) -> dict:
+    """The bar_tension demo, resolved, with ``--set`` overrides and a merged dict."""
+    data = load_case(DEMO, overrides)
+    if extra:
+        data = merge(data, extra)
+    return resolve_case(data)
+
+
+@pytest.fixture
+def run():
+    """``run(case, out=None, **kw)`` -> Driver."""
+
+    def _run(case, out=None, **kw):
+        return run_case(case, out, **kw)
+
+    return _run
