@@ -190,9 +190,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--keys", action="store_true", help="print every case key and exit")
 
 
-def run_case(case: dict, out: Path | None, comm=None, restart: bool = False,
-             base_dir: Path | None = None, newton_hook=None):
-    """Run a resolved case; returns the driver (rows, timers, problem)."""
+def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
+                 base_dir: Path | None = None):
+    """Mesh, problem, solvers and driver of a resolved case (not run yet)."""
     from mpi4py import MPI
 
     from qfwall.cases.output import RunLog, prepare_out
@@ -225,16 +225,27 @@ def run_case(case: dict, out: Path | None, comm=None, restart: bool = False,
     solver = LinearSolver(comm, sc["linear"], sc["krylov_rtol"], sc["mumps_icntl_14"], nns)
     newton = Newton(problem.system, solver, NewtonOptions(
         sc["rtol"], sc["atol"], sc["max_iterations"], sc["line_search"]))
-    newton.fail_hook = newton_hook
     log(f"qfwall run: {ncells} cells, {problem.V.dofmap.index_map.size_global * tdim} dofs, "
         f"{problem.state.nq} points/cell, {comm.size} rank(s), solver {sc['linear']}")
-    driver = Driver(problem, newton, case["loading"], case["output"], out, log)
-    driver.run(restart=restart)
-    if out is not None and case["output"]["png"] and comm.rank == 0:
+    return Driver(problem, newton, case["loading"], case["output"], out, log)
+
+
+def run_case(case: dict, out: Path | None, comm=None, restart: bool = False,
+             base_dir: Path | None = None, newton_hook=None):
+    """Run a resolved case; returns the driver (rows, timers, problem).
+
+    ``newton_hook(iteration) -> bool`` forces Newton failures (tests of step cutting)."""
+    driver = build_driver(case, out, comm, restart, base_dir)
+    driver.newton.fail_hook = newton_hook
+    try:
+        driver.run(restart=restart)
+    finally:
+        driver.log.close()
+    if out is not None and case["output"]["png"] and driver.comm.rank == 0:
         from qfwall.fem.plots import plot_curve
 
-        plot_curve(out / "curves.csv", out / "curve.png", case["output"]["curve_x"] or "control")
-    log.close()
+        plot_curve(Path(out) / "curves.csv", Path(out) / "curve.png",
+                   case["output"]["curve_x"] or "control")
     return driver
 
 
