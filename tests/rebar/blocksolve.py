@@ -75,7 +75,8 @@ class BlockProblem:
         self.layout = BlockLayout(self.spaces, self.A)
         self.bc_dofs: list[tuple[int, np.ndarray]] = []  # (field, unrolled local dofs)
         for bc in coupling.bcs(self.spaces[1:]):
-            k = 1 + [S._cpp_object for S in self.spaces[1:]].index(bc.function_space)
+            W = getattr(bc.function_space, "_cpp_object", bc.function_space)
+            k = 1 + [S._cpp_object for S in self.spaces[1:]].index(W)
             self.bc_dofs.append((k, bc.dof_indices()[0]))
         self.loads: list[tuple[int, np.ndarray, np.ndarray]] = []
         ksp = PETSc.KSP().create(msh.comm)

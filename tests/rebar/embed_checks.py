@@ -37,7 +37,8 @@ def _line_problem(element: str, axis, L: float, n: int) -> tuple[BlockProblem, n
     x0 = np.array([0.2, -0.3, 0.1])
     msh = line_mesh(COMM, x0, x0 + L * axis, n)
     V = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (3,)))
-    cp = RebarCoupling(msh, _all_cells_tags(msh), [(BarFamily("bar", D, ST, element), [7])])
+    cp = RebarCoupling.from_tags(msh, _all_cells_tags(msh),
+                                 [(BarFamily("bar", D, ST, element), [7])])
     pb = BlockProblem(V, cp)
     pb.clamp(0, x0)
     if cp.has_rotations:
@@ -132,7 +133,7 @@ def _box_problem(E_c: float, families) -> tuple[BlockProblem, RebarCoupling]:
     order = np.argsort(ent)
     tags = dolfinx.mesh.meshtags(msh, 1, ent[order].astype(np.int32), val[order])
     V = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (3,)))
-    cp = RebarCoupling(msh, tags, families)
+    cp = RebarCoupling.from_tags(msh, tags, families)
     pb = BlockProblem(V, cp, E_c=E_c)
     fdofs = dolfinx.fem.locate_dofs_geometrical(V, lambda x: np.isclose(x[0], 0.0))
     pb.clamp_dofs(0, (3 * fdofs[:, None] + np.arange(3)).ravel())

@@ -36,10 +36,23 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from qfwall.fem.coupling import BlockLayout, Coupling
+from qfwall.fem.coupling import BlockLayout, Coupling, nearest_node
 
 from .element import OUT_EPS_MAX, OUT_EPS_P, OUT_N
 from .family import BarElements, BarFamily
+
+
+class _SpaceBC(dolfinx.fem.DirichletBC):
+    """A DirichletBC whose ``function_space`` is the Python space (dolfinx 0.9 returns the
+    C++ one, which ``qfwall.fem.system.System`` compares with Python spaces)."""
+
+    def __init__(self, bc: dolfinx.fem.DirichletBC, V: dolfinx.fem.FunctionSpace):
+        super().__init__(bc._cpp_object)
+        self._V = V
+
+    @property
+    def function_space(self) -> dolfinx.fem.FunctionSpace:
+        return self._V
 
 
 def vertex_to_node(V: dolfinx.fem.FunctionSpace) -> np.ndarray:
@@ -58,16 +71,14 @@ def vertex_to_node(V: dolfinx.fem.FunctionSpace) -> np.ndarray:
 
 
 class RebarCoupling(Coupling):
-    """Bar families embedded along tagged edges of ``msh`` (see module docstring).
+    """Bar families embedded along edges of ``msh`` (see module docstring).
 
-    ``edge_tags``: meshtags of dimension 1 on ``msh`` covering (at least) the owned rebar
-    edges of every rank; ``families``: ``[(BarFamily, tag values), ...]``.
+    ``families``: ``[(BarFamily, edges), ...]`` with ``edges`` local edge indices of ``msh``
+    (owned and ghost; at least the owned rebar edges of every rank). See :meth:`from_tags`.
     """
 
-    def __init__(self, msh: dolfinx.mesh.Mesh, edge_tags: dolfinx.mesh.MeshTags,
-                 families: Sequence[tuple[BarFamily, Sequence[int]]], name: str = "rebar"):
-        if edge_tags.dim != 1:
-            raise ValueError(f"rebar edge_tags: dimension {edge_tags.dim}, expected 1 (edges)")
+    def __init__(self, msh: dolfinx.mesh.Mesh,
+                 families: Sequence[tuple[BarFamily, np.ndarray]], name: str = "rebar"):
         if not families:
             raise ValueError("rebar: no bar family given")
         self.name = name
@@ -78,14 +89,13 @@ class RebarCoupling(Coupling):
         self.n_owned_edges = msh.topology.index_map(1).size_local
         self.families: list[BarFamily] = []
         self._edges: list[np.ndarray] = []  # owned parent edges per family
+        self._fixed_points: list[np.ndarray] = []
         all_edges = []
-        for fam, tags in families:
-            tags = [int(t) for t in np.atleast_1d(tags)]
-            e = np.unique(np.concatenate([edge_tags.find(t) for t in tags]).astype(np.int32))
+        for fam, edges in families:
+            e = np.unique(np.asarray(edges, dtype=np.int32))
             n_glob = self.comm.allreduce(int(np.sum(e < self.n_owned_edges)), op=MPI.SUM)
             if n_glob == 0:
-                raise ValueError(f"rebar family {fam.name!r}: edge tags {tags} select no edge "
-                                 f"(tag values present: {sorted(set(edge_tags.values))})")
+                raise ValueError(f"rebar family {fam.name!r}: no mesh edge selected")
             self.families.append(fam)
             self._edges.append(e[e < self.n_owned_edges])
             all_edges.append(e)
@@ -105,6 +115,27 @@ class RebarCoupling(Coupling):
         Q = dolfinx.fem.functionspace(self.submesh, ("DG", 0))
         self._out = {k: dolfinx.fem.Function(Q, name=f"{name}_{k}")
                      for k in ("N", "eps_p", "eps_max")}
+
+    @classmethod
+    def from_tags(cls, msh: dolfinx.mesh.Mesh, edge_tags: dolfinx.mesh.MeshTags,
+                  families: Sequence[tuple[BarFamily, Sequence[int]]],
+                  name: str = "rebar") -> RebarCoupling:
+        """Families given by tag values of edge meshtags (dimension 1)."""
+        if edge_tags.dim != 1:
+            raise ValueError(f"rebar edge_tags: dimension {edge_tags.dim}, expected 1 (edges)")
+        out = []
+        for fam, tags in families:
+            tags = [int(t) for t in np.atleast_1d(tags)]
+            e = np.concatenate([edge_tags.find(t) for t in tags]).astype(np.int32)
+            if msh.comm.allreduce(e.size, op=MPI.SUM) == 0:
+                raise ValueError(f"rebar family {fam.name!r}: edge tags {tags} select no edge "
+                                 f"(tag values present: {sorted(set(edge_tags.values))})")
+            out.append((fam, e))
+        return cls(msh, out, name)
+
+    def fix_rotation_at(self, point: np.ndarray) -> None:
+        """Fix the three rotations of the bar node at ``point`` (e.g. a clamped end)."""
+        self._fixed_points.append(np.asarray(point, dtype=float))
 
     # --- Coupling protocol ---------------------------------------------------------------
     def spaces(self, V: dolfinx.fem.FunctionSpace) -> list[dolfinx.fem.FunctionSpace]:
@@ -138,12 +169,22 @@ class RebarCoupling(Coupling):
         return [self.W] if self.has_rotations else []
 
     def bcs(self, spaces: list[dolfinx.fem.FunctionSpace]) -> list[dolfinx.fem.DirichletBC]:
-        """Rotations fixed at submesh vertices touched by no beam element (truss nodes)."""
-        if not self.has_rotations:
+        """Rotations fixed at submesh vertices touched by no beam element (truss nodes) and
+        at the points of :meth:`fix_rotation_at`."""
+        if not self.has_rotations:  # trusses only: no rotations (fixed_rotations moot)
             return []
         W = spaces[0]
-        nodes = np.flatnonzero(self._beam_count == 0).astype(np.int32)
-        return [dolfinx.fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), nodes, W)]
+        nodes = [np.flatnonzero(self._beam_count == 0)]
+        for p in self._fixed_points:
+            node, dist = nearest_node(W, p)
+            if dist > 1e-8 * max(1.0, float(np.abs(p).max())):
+                raise ValueError(f"rebar.fixed_rotations: point {p.tolist()} is {dist:.3g} m "
+                                 "from the nearest bar node")
+            if node >= 0:
+                nodes.append(np.array([node]))
+        nodes = np.unique(np.concatenate(nodes)).astype(np.int32)
+        bc = dolfinx.fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), nodes, W)
+        return [_SpaceBC(bc, W)]
 
     def assemble(self, fields: list[dolfinx.fem.Function], layout: BlockLayout,
                  A: PETSc.Mat | None, b: PETSc.Vec | None) -> None:

@@ -1,0 +1,73 @@
+"""Rebar through the fem Newton (``[rebar]`` case section), on 1 and 2 ranks."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import fem_checks
+import numpy as np
+import pytest
+
+from qfwall.cases.config import CaseError
+
+CHECKS = Path(__file__).with_name("fem_checks.py")
+
+
+@pytest.mark.parametrize("name", sorted(fem_checks.CHECKS))
+def test_fem_serial(name):
+    fem_checks.CHECKS[name]()
+
+
+@pytest.mark.mpi
+def test_fem_two_ranks():
+    r = subprocess.run(["mpirun", "-n", "2", sys.executable, str(CHECKS)],
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    for name in fem_checks.CHECKS:
+        assert f"{name}: ok" in r.stdout
+
+
+def test_outputs_and_checkpoint(tmp_path):
+    """ParaView output of N / eps_p on the rebar submesh; checkpoint-restore round trip."""
+    from qfwall.cases.run import run_case
+
+    F = 620e6 * fem_checks.A
+    case = fem_checks.box_case("timoshenko", [F, 0.0, 0.0], [0.0, 1.0], 0.5)
+    case["output"].update(fields=True, checkpoint_every=1)
+    drv = run_case(case, tmp_path / "out")
+    cp = drv.couplings[0]
+    N = cp.output_fields()["N"].x.array
+    assert abs(N.max() / F - 1) < 1e-8 and abs(N.min() / F - 1) < 1e-8
+    assert (cp.output_fields()["eps_p"].x.array > 0).all()
+    files = sorted(p.name for p in (tmp_path / "out").rglob("*.xdmf"))
+    assert files, "no XDMF written"
+    data = cp.checkpoint()
+    for bars in cp.bars:
+        bars.p[...] = 0.0
+    cp.restore(data)
+    assert np.array_equal(cp.bars[0].p, data["0_p"])
+    with pytest.raises(ValueError, match="shape"):
+        cp.restore({k: v[:1] for k, v in data.items()})
+
+
+def test_case_errors():
+    base = fem_checks.box_case("timoshenko", [1.0, 0.0, 0.0], [0.0, 1.0], 1.0)
+    from qfwall.cases.run import run_case
+
+    bad = {**base, "rebar": {**base["rebar"], "families": {"bar": {
+        **base["rebar"]["families"]["bar"], "diameter": 0.0}}}}
+    with pytest.raises(CaseError, match="diameter"):
+        run_case(bad, None)
+    bad = {**base, "rebar": {**base["rebar"], "families": {"bar": {
+        **base["rebar"]["families"]["bar"], "segments": [[0, 0, 0, 1, 0]]}}}}
+    with pytest.raises(CaseError, match="segment"):
+        run_case(bad, None)
+    bad = {**base, "rebar": {**base["rebar"], "families": {"bar": {
+        **base["rebar"]["families"]["bar"], "steel": "S500"}}}}
+    with pytest.raises(CaseError, match="S500"):
+        run_case(bad, None)
+    with pytest.raises(CaseError, match="element"):
+        fem_checks.resolve_case({"mesh": {"kind": "box", "length": [1, 1, 1]},
+                                 "rebar": {"element": "beam"}})
