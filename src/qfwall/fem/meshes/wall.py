@@ -32,7 +32,7 @@ import dolfinx
 import numpy as np
 from mpi4py import MPI
 
-from qfwall.cases.config import REQUIRED, CaseError, Key, positive
+from qfwall.cases.config import CaseError, Key, positive
 from qfwall.fem.mesh import MeshData, from_gmsh_model
 from qfwall.fem.meshes.edges import edge_tags, gmsh_curve_groups, owned_edges
 from qfwall.fem.meshes.wall_geometry import (
@@ -50,8 +50,9 @@ BAR_TAGS = {"vertical_bars": 21, "horizontal_bars": 22, "anchor_bars": 23,
 POINT_TAGS = {"p8": 31, "p9": 32, "p10": 33, "anchors": 34}
 
 MESH_SCHEMA = {
-    "geometry": Key(REQUIRED, "geometry TOML file (dimensions, bars, anchors; see "
-                    "demos/wall/geometry.toml); relative to the case file's folder", str),
+    "geometry": Key("", "geometry TOML file (dimensions, bars, anchors; see "
+                    "demos/wall/geometry.toml); relative to the case file's folder; '' = the "
+                    "built-in defaults (the values of demos/wall/geometry.toml)", str),
     "size": Key(0.10, "element size h (m) of the web (0.10 default; 0.05, 0.03 finer)", float,
                 check=positive),
     "beam_size": Key(0.20, "element size (m) of the beams where they extend beyond the web "

@@ -112,9 +112,12 @@ class WallLayout:
 
 
 def load_geometry(path: str | Path, overrides: dict | None = None) -> dict:
-    """Read and validate a geometry TOML file; ``overrides`` (nested dict) win."""
+    """Read and validate a geometry TOML file; ``overrides`` (nested dict) win. ``path = ""``
+    gives the schema defaults (the values of ``demos/wall/geometry.toml``)."""
     from qfwall.cases.config import merge
 
+    if str(path) == "":
+        return resolve(overrides or {}, GEOMETRY_SCHEMA, "geometry")
     path = Path(path)
     if not path.is_file():
         raise CaseError(f"mesh.geometry = {str(path)!r}: geometry file not found")
