@@ -24,10 +24,18 @@ from qfwall.material.tensors import from_mandel, to_mandel
 
 
 class _Point:
-    """One point: committed state + scratch arrays for the kernel."""
+    """One point: committed state + scratch arrays for the kernel.
 
-    def __init__(self, props_row: np.ndarray):
+    Controls act on ``u = Q^T eps`` and ``s = Q^T sig`` (Mandel, ``Q`` orthogonal 6x6,
+    identity by default), so ``u . s = eps : sig`` and any orthonormal combination of
+    components (e.g. a stress ratio) can be prescribed.
+    """
+
+    def __init__(self, props_row: np.ndarray, Q: np.ndarray | None = None):
         self.props = np.ascontiguousarray(props_row, dtype=float).reshape(1, L.NPROPS)
+        self.Q = np.eye(6) if Q is None else np.asarray(Q, dtype=float)
+        if self.Q.shape != (6, 6) or not np.allclose(self.Q.T @ self.Q, np.eye(6), atol=1e-12):
+            raise ValueError("basis: expected an orthogonal (6, 6) matrix")
         self.state = np.zeros((1, L.NSTATE))
         self.trial = np.zeros((1, L.NSTATE))
         self.sig = np.zeros((1, 6))
@@ -36,19 +44,30 @@ class _Point:
         E = self.props[0, L.P_E]
         nu = self.props[0, L.P_NU]
         lam = E * nu / ((1 + nu) * (1 - 2 * nu))
-        self.K_committed = np.eye(6) * E / (1 + nu)
-        self.K_committed[:3, :3] += lam
+        C = np.eye(6) * E / (1 + nu)
+        C[:3, :3] += lam
+        self.K_committed = self.Q.T @ C @ self.Q
+        self.s = np.zeros(6)
+        self.Ku = self.K_committed.copy()
         self.eps0 = self.props[0, L.P_EPS0]
         self.scale = E * self.eps0  # stress scale of the residual tolerance
 
-    def evaluate(self, eps: np.ndarray) -> bool:
-        nfail = update(eps.reshape(1, 6), self.state, self.props, self.sig, self.K,
-                       self.trial, self.status)
+    def u_n(self) -> np.ndarray:
+        return self.Q.T @ self.state[0, L.EPS]
+
+    def s_n(self) -> np.ndarray:
+        return self.Q.T @ self.state[0, L.SIG]
+
+    def evaluate(self, u: np.ndarray) -> bool:
+        eps = (self.Q @ u).reshape(1, 6)
+        nfail = update(eps, self.state, self.props, self.sig, self.K, self.trial, self.status)
+        self.s = self.Q.T @ self.sig[0]
+        self.Ku = self.Q.T @ self.K[0] @ self.Q
         return nfail == 0
 
     def commit(self) -> None:
         self.state[:] = self.trial
-        self.K_committed = self.K[0].copy()
+        self.K_committed = self.Ku.copy()
 
 
 def _solve_substep(pt: _Point, known: np.ndarray, eps_k: np.ndarray, sig_u: np.ndarray,
@@ -56,8 +75,8 @@ def _solve_substep(pt: _Point, known: np.ndarray, eps_k: np.ndarray, sig_u: np.n
     """Newton for one (sub)step; on success leaves the trial state evaluated, returns the
     number of iterations; returns -1 on failure (state untouched)."""
     unk = ~known
-    eps_n = pt.state[0, L.EPS]
-    sig_n = pt.state[0, L.SIG]
+    eps_n = pt.u_n()
+    sig_n = pt.s_n()
     eps = eps_n.copy()
     eps[known] = eps_k
     hist = []
@@ -74,18 +93,18 @@ def _solve_substep(pt: _Point, known: np.ndarray, eps_k: np.ndarray, sig_u: np.n
             return -1
         if not unk.any():
             return 0
-        r = pt.sig[0, unk] - sig_u
+        r = pt.s[unk] - sig_u
         rn = float(np.max(np.abs(r)))
         hist.append(rn)
         try:
-            delta = np.linalg.solve(pt.K[0][np.ix_(unk, unk)], -r)
+            delta = np.linalg.solve(pt.Ku[np.ix_(unk, unk)], -r)
         except np.linalg.LinAlgError:
             return -1
         if not np.all(np.isfinite(delta)):
             return -1
         # converged: small stress residual AND small strain correction (the latter matters
         # when the damaged stiffness is tiny and a small stress misfit is a large strain one)
-        if (rn <= tol * max(pt.scale, float(np.max(np.abs(pt.sig[0]))))
+        if (rn <= tol * max(pt.scale, float(np.max(np.abs(pt.s))))
                 and float(np.max(np.abs(delta))) <= tol_eps * max(float(np.max(np.abs(eps))),
                                                                   pt.eps0)):
             if residuals is not None:
@@ -106,8 +125,8 @@ def _advance(pt: _Point, known, eps_k, sig_u, tol, tol_eps, max_iter, depth, max
         return it
     if depth >= max_bisect:
         return -1
-    eps0 = pt.state[0, L.EPS][known].copy()
-    sig0 = pt.state[0, L.SIG][~known].copy()
+    eps0 = pt.u_n()[known]
+    sig0 = pt.s_n()[~known]
     total = 0
     for frac in (0.5, 1.0):
         r = _advance(pt, known, eps0 + frac * (eps_k - eps0), sig0 + frac * (sig_u - sig0),
@@ -161,17 +180,33 @@ def mixed_control(params: MaterialParams | np.ndarray, strain: np.ndarray | None
     if not np.all(np.isfinite(e_m[mask])) or not np.all(np.isfinite(s_m[~mask])):
         raise ValueError("mixed_control: prescribed strain/stress values must be finite")
 
-    pt = _Point(row)
+    return mixed_mandel(row, e_m, s_m, mask, tol=tol, tol_eps=tol_eps, max_iter=max_iter,
+                        max_bisect=max_bisect, return_residuals=return_residuals)
+
+
+def mixed_mandel(params: MaterialParams | np.ndarray, u: np.ndarray, s: np.ndarray,
+                 mask: np.ndarray, basis: np.ndarray | None = None, *, tol: float = 1e-10,
+                 tol_eps: float = 1e-9, max_iter: int = 25, max_bisect: int = 12,
+                 return_residuals: bool = False) -> dict[str, np.ndarray]:
+    """:func:`mixed_control` on Mandel components of ``u = Q^T eps`` / ``s = Q^T sig``.
+
+    ``u``, ``s`` (n, 6) prescribed values, ``mask`` (n, 6) True where ``u`` is prescribed,
+    ``basis`` = ``Q`` (6, 6) orthogonal (identity if None). Outputs are in the physical frame.
+    """
+    row = _props_row(params)
+    n = u.shape[0]
+    mask = np.broadcast_to(np.asarray(mask, dtype=bool), (n, 6))
+    pt = _Point(row, basis)
     states = np.zeros((n, L.NSTATE))
     iters = np.zeros(n, dtype=int)
     residuals: list | None = [] if return_residuals else None
     for k in range(n):
         known = mask[k]
-        it = _advance(pt, known, e_m[k, known], s_m[k, ~known], tol, tol_eps, max_iter, 0,
+        it = _advance(pt, known, u[k, known], s[k, ~known], tol, tol_eps, max_iter, 0,
                       max_bisect, residuals)
         if it < 0:
             raise RuntimeError(f"mixed_control: step {k} did not converge after {max_bisect} "
-                               f"bisections (strain {e_m[k]}, stress target {s_m[k]})")
+                               f"bisections (strain {u[k]}, stress target {s[k]})")
         iters[k] = it
         states[k] = pt.state[0]
     out = state_outputs(states, np.tile(pt.props, (n, 1)))
