@@ -95,8 +95,8 @@ class System:
             extra = [self.spaces[k] for k in c.field_indices[1:]]
             for bc in c.bcs(extra):
                 k = next(k for k in c.field_indices[1:]
-                         if bc.function_space.contains(self.spaces[k])
-                         or self.spaces[k].contains(bc.function_space))
+                         if bc.function_space.contains(self.spaces[k]._cpp_object)
+                         or self.spaces[k]._cpp_object.contains(bc.function_space))
                 dofs = bc.dof_indices()[0]
                 self.add_dirichlet(k, dofs, np.zeros(dofs.size), np.zeros(dofs.size))
         self.timers = {"assembly": 0.0, "solve": 0.0}
