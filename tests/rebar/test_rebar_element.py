@@ -165,3 +165,31 @@ def test_evaluate_does_not_touch_committed_state():
     assert np.array_equal(bars.eps_p, eps_p) and np.array_equal(bars.p, p)
     bars.revert()
     assert np.array_equal(bars.p_t, p)
+
+
+def _pure_bending_moment(fam: BarFamily, kappa: float) -> float:
+    """End moment of one element under uniform curvature kappa about its local e3."""
+    bars = chain(1, 0.1, fam)
+    from qfwall.rebar.element import frame
+
+    R, L = frame(bars.X[0, 0], bars.X[0, 1])
+    q = np.zeros((1, 12))
+    q[0, 6:9] = -0.5 * kappa * L * R[2]
+    q[0, 9:12] = 0.5 * kappa * L * R[2]
+    F, _ = bars.evaluate(q, want_K=False)
+    return float(F[0, 9:12] @ R[2])
+
+
+def test_bending_from_fibres_elastic_and_plastic_moment():
+    """M = EI kappa while elastic; the fully plastic moment of a circle fy d^3/6 (no
+    hardening, fu = fy) at large curvature, within the fibre-quadrature error."""
+    d = 0.016
+    st = Steel(fu=555e6)  # perfectly plastic
+    fam = BarFamily("b", d, steel=st, n_r=8, n_theta=32)
+    kappa_y = st.fy / (st.E * d / 2)
+    M = _pure_bending_moment(fam, 0.5 * kappa_y)
+    assert np.isclose(M, st.E * np.pi * d**4 / 64 * 0.5 * kappa_y, rtol=1e-12)
+    Mp = st.fy * d**3 / 6
+    M = _pure_bending_moment(fam, 2000 * kappa_y)
+    assert abs(M / Mp - 1) < 5e-3, M / Mp
+    assert _pure_bending_moment(BarFamily("b", d, steel=st), 2000 * kappa_y) / Mp > 0.95

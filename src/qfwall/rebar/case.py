@@ -50,8 +50,8 @@ FAMILY = {
 SCHEMA = {
     "element": Key("timoshenko", "element of the bars (figure 5.13: bars and Euler-Bernoulli "
                    "beams give an overly brittle wall)", str, choices=ELEMENTS),
-    "n_r": Key(3, "fibre rings of the circular section (>= 2: exact EI)", int),
-    "n_theta": Key(8, "fibre sectors of the circular section (>= 3)", int),
+    "n_r": Key(4, "fibre rings of the circular section (>= 2: exact EI)", int),
+    "n_theta": Key(12, "fibre sectors of the circular section (>= 3)", int),
     "tol": Key(1e-6, "distance (m) of an edge vertex to a family segment", float,
                check=positive),
     "fixed_rotations": Key([], "points [[x, y, z], ...] where the bar rotations are fixed "

@@ -65,84 +65,142 @@ def beam_elements(X, q, eps_p_c, p_c, fib_y, fib_z, fib_A, E, fy, H, kGA, GJ, EI
     ``X`` (n, 2, 3) node coordinates; ``q`` (n, 12) global dofs; committed fibre state
     ``eps_p_c, p_c`` (n, 2, n_fibres) -> trial ``eps_p_t, p_t``; ``out`` (n, N_OUT):
     axial force N (mean over Gauss points), area-weighted mean fibre plastic strain,
-    elastic energy (J), largest |fibre strain|. ``F = sum_g (L/2) B_g^T S_g + ...``.
+    elastic energy (J), largest |fibre strain|. With ``B_g`` the rows (eps, kappa_3,
+    kappa_psi) at Gauss point g and ``S_g = sum_f A_f sigma_f (1, -y_f, -z_f)``:
+    ``F = T^T [sum_g (L/2) B_g^T S_g + L kGA gamma . dgamma + L GJ phi' dphi']``.
+    Scalar loops and work arrays allocated once (no temporaries per element or fibre).
     """
     n = X.shape[0]
     nf = fib_A.size
     Aall = fib_A.sum()
+    ql = np.empty(12)
+    b_eps = np.zeros(12)
+    b_chi2 = np.zeros(12)
+    b_chi3 = np.zeros(12)
+    b_dth3 = np.zeros(12)
+    b_dpsi = np.zeros(12)
+    b_tw = np.zeros(12)
+    B = np.empty((3, 12))
+    DB = np.empty((3, 12))
+    D = np.empty((3, 3))
+    fl = np.empty(12)
+    Kl = np.empty((12, 12))
+    KR = np.empty((12, 12))
     for e in range(n):
         R, L = frame(X[e, 0], X[e, 1])
-        ql = np.empty(12)
         for blk in range(4):
-            ql[3 * blk:3 * blk + 3] = R @ q[e, 3 * blk:3 * blk + 3]
+            for i in range(3):
+                ql[3 * blk + i] = (R[i, 0] * q[e, 3 * blk] + R[i, 1] * q[e, 3 * blk + 1]
+                                   + R[i, 2] * q[e, 3 * blk + 2])
         Phi = 12.0 * EI / (kGA * L * L) if timoshenko else 0.0
         mu = 1.0 / (1.0 + Phi)
-        # rows of the generalised-strain operators (local dofs)
-        b_eps = np.zeros(12)
-        b_eps[0], b_eps[3] = -1.0 / L, 1.0 / L
-        b_chi2 = np.zeros(12)  # plane (e1, e2): w = u2, theta = theta3
-        b_chi2[1], b_chi2[4], b_chi2[8], b_chi2[11] = -1.0 / L, 1.0 / L, -0.5, -0.5
-        b_chi3 = np.zeros(12)  # plane (e1, e3): w = u3, psi = -theta2
-        b_chi3[2], b_chi3[5], b_chi3[7], b_chi3[10] = -1.0 / L, 1.0 / L, 0.5, 0.5
-        b_dth3 = np.zeros(12)
-        b_dth3[8], b_dth3[11] = -1.0 / L, 1.0 / L
-        b_dpsi = np.zeros(12)
-        b_dpsi[7], b_dpsi[10] = 1.0 / L, -1.0 / L
-        b_tw = np.zeros(12)
-        b_tw[6], b_tw[9] = -1.0 / L, 1.0 / L
-        chi2 = b_chi2 @ ql
-        chi3 = b_chi3 @ ql
-        fl = np.zeros(12)
-        Kl = np.zeros((12, 12))
+        iL = 1.0 / L
+        # generalised-strain rows (local dofs; module docstring)
+        b_eps[0], b_eps[3] = -iL, iL
+        b_chi2[1], b_chi2[4], b_chi2[8], b_chi2[11] = -iL, iL, -0.5, -0.5  # w=u2, theta3
+        b_chi3[2], b_chi3[5], b_chi3[7], b_chi3[10] = -iL, iL, 0.5, 0.5  # w=u3, psi=-theta2
+        b_dth3[8], b_dth3[11] = -iL, iL
+        b_dpsi[7], b_dpsi[10] = iL, -iL
+        b_tw[6], b_tw[9] = -iL, iL
+        chi2 = 0.0
+        chi3 = 0.0
+        tw = 0.0
+        for i in range(12):
+            chi2 += b_chi2[i] * ql[i]
+            chi3 += b_chi3[i] * ql[i]
+            tw += b_tw[i] * ql[i]
+        fl[:] = 0.0
+        if want_K:
+            Kl[:, :] = 0.0
         W = 0.0
         Nsum = 0.0
         epsp_sum = 0.0
         emax = 0.0
-        B = np.empty((3, 12))
+        w = 0.5 * L
         for g in range(2):
-            s = GAUSS_S[g]
-            B[0] = b_eps
-            B[1] = b_dth3 - (6.0 * mu * s / L) * b_chi2
-            B[2] = b_dpsi - (6.0 * mu * s / L) * b_chi3
-            gen = B @ ql
-            S = np.zeros(3)
-            D = np.zeros((3, 3))
+            c = 6.0 * mu * GAUSS_S[g] * iL
+            g0 = 0.0
+            g1 = 0.0
+            g2 = 0.0
+            for i in range(12):
+                B[0, i] = b_eps[i]
+                B[1, i] = b_dth3[i] - c * b_chi2[i]
+                B[2, i] = b_dpsi[i] - c * b_chi3[i]
+                g0 += B[0, i] * ql[i]
+                g1 += B[1, i] * ql[i]
+                g2 += B[2, i] * ql[i]
+            S0 = 0.0
+            S1 = 0.0
+            S2 = 0.0
+            D00 = D01 = D02 = D11 = D12 = D22 = 0.0
             for f in range(nf):
-                a = np.array([1.0, -fib_y[f], -fib_z[f]])
-                eps_f = a @ gen
+                ay = -fib_y[f]
+                az = -fib_z[f]
+                eps_f = g0 + ay * g1 + az * g2
                 sig, Et, ep, pp = return_map(eps_f, eps_p_c[e, g, f], p_c[e, g, f], E, fy, H)
                 eps_p_t[e, g, f] = ep
                 p_t[e, g, f] = pp
                 Af = fib_A[f]
-                S += (Af * sig) * a
+                s = Af * sig
+                S0 += s
+                S1 += s * ay
+                S2 += s * az
                 if want_K:
-                    D += (Af * Et) * np.outer(a, a)
-                W += 0.5 * L * Af * sig * sig / (2.0 * E)
+                    k = Af * Et
+                    D00 += k
+                    D01 += k * ay
+                    D02 += k * az
+                    D11 += k * ay * ay
+                    D12 += k * ay * az
+                    D22 += k * az * az
+                W += w * s * sig / (2.0 * E)
                 epsp_sum += Af * ep
                 emax = max(emax, abs(eps_f))
-            Nsum += S[0]
-            fl += (0.5 * L) * (B.T @ S)
+            Nsum += S0
+            for i in range(12):
+                fl[i] += w * (B[0, i] * S0 + B[1, i] * S1 + B[2, i] * S2)
             if want_K:
-                Kl += (0.5 * L) * (B.T @ D @ B)
-        # elastic shear (constant) and torsion
-        g2 = mu * Phi * chi2
-        g3 = mu * Phi * chi3
-        tw = b_tw @ ql
-        c = L * kGA * mu * Phi
-        fl += c * g2 * b_chi2 + c * g3 * b_chi3 + L * GJ * tw * b_tw
-        W += 0.5 * L * (kGA * (g2 * g2 + g3 * g3) + GJ * tw * tw)
+                D[0, 0], D[0, 1], D[0, 2] = D00, D01, D02
+                D[1, 0], D[1, 1], D[1, 2] = D01, D11, D12
+                D[2, 0], D[2, 1], D[2, 2] = D02, D12, D22
+                for a in range(3):
+                    for j in range(12):
+                        DB[a, j] = D[a, 0] * B[0, j] + D[a, 1] * B[1, j] + D[a, 2] * B[2, j]
+                for i in range(12):
+                    for j in range(12):
+                        Kl[i, j] += w * (B[0, i] * DB[0, j] + B[1, i] * DB[1, j]
+                                         + B[2, i] * DB[2, j])
+        # elastic shear (constant, gamma = mu Phi chi) and torsion
+        g2s = mu * Phi * chi2
+        g3s = mu * Phi * chi3
+        cs = L * kGA * mu * Phi
+        ct = L * GJ * tw
+        for i in range(12):
+            fl[i] += cs * (g2s * b_chi2[i] + g3s * b_chi3[i]) + ct * b_tw[i]
+        W += 0.5 * L * (kGA * (g2s * g2s + g3s * g3s) + GJ * tw * tw)
         if want_K:
-            cs = L * kGA * (mu * Phi) ** 2
-            Kl += cs * (np.outer(b_chi2, b_chi2) + np.outer(b_chi3, b_chi3))
-            Kl += (L * GJ) * np.outer(b_tw, b_tw)
+            ck = L * kGA * (mu * Phi) ** 2
+            cg = L * GJ
+            for i in range(12):
+                for j in range(12):
+                    Kl[i, j] += (ck * (b_chi2[i] * b_chi2[j] + b_chi3[i] * b_chi3[j])
+                                 + cg * b_tw[i] * b_tw[j])
         # back to global axes: f = T^T fl, K = T^T Kl T, T = diag(R, R, R, R)
-        RT = np.ascontiguousarray(R.T)
-        for bi in range(4):
-            F[e, 3 * bi:3 * bi + 3] = RT @ fl[3 * bi:3 * bi + 3]
-            if want_K:
+        for blk in range(4):
+            for i in range(3):
+                F[e, 3 * blk + i] = (R[0, i] * fl[3 * blk] + R[1, i] * fl[3 * blk + 1]
+                                     + R[2, i] * fl[3 * blk + 2])
+        if want_K:
+            for i in range(12):  # KR = Kl T
                 for bj in range(4):
-                    blk = np.ascontiguousarray(Kl[3 * bi:3 * bi + 3, 3 * bj:3 * bj + 3])
-                    K[e, 3 * bi:3 * bi + 3, 3 * bj:3 * bj + 3] = RT @ blk @ R
+                    for j in range(3):
+                        KR[i, 3 * bj + j] = (Kl[i, 3 * bj] * R[0, j] + Kl[i, 3 * bj + 1] * R[1, j]
+                                             + Kl[i, 3 * bj + 2] * R[2, j])
+            for bi in range(4):  # K = T^T KR
+                for i in range(3):
+                    for j in range(12):
+                        K[e, 3 * bi + i, j] = (R[0, i] * KR[3 * bi, j] + R[1, i] * KR[3 * bi + 1, j]
+                                               + R[2, i] * KR[3 * bi + 2, j])
         out[e, OUT_N] = 0.5 * Nsum
         out[e, OUT_EPS_P] = epsp_sum / (2.0 * Aall)
         out[e, OUT_W_EL] = W
@@ -169,11 +227,14 @@ def truss_elements(X, q, eps_p_c, p_c, A, E, fy, H, want_K, F, K, eps_p_t, p_t, 
         F[e, 0:3] = -N * e1
         F[e, 3:6] = N * e1
         if want_K:
-            k = (A * Et / L) * np.outer(e1, e1)
-            K[e, 0:3, 0:3] = k
-            K[e, 3:6, 3:6] = k
-            K[e, 0:3, 3:6] = -k
-            K[e, 3:6, 0:3] = -k
+            c = A * Et / L
+            for i in range(3):
+                for j in range(3):
+                    k = c * e1[i] * e1[j]
+                    K[e, i, j] = k
+                    K[e, 3 + i, 3 + j] = k
+                    K[e, i, 3 + j] = -k
+                    K[e, 3 + i, j] = -k
         out[e, OUT_N] = N
         out[e, OUT_EPS_P] = ep
         out[e, OUT_W_EL] = L * A * sig * sig / (2.0 * E)

@@ -42,19 +42,6 @@ from .element import OUT_EPS_MAX, OUT_EPS_P, OUT_N
 from .family import BarElements, BarFamily
 
 
-class _SpaceBC(dolfinx.fem.DirichletBC):
-    """A DirichletBC whose ``function_space`` is the Python space (dolfinx 0.9 returns the
-    C++ one, which ``qfwall.fem.system.System`` compares with Python spaces)."""
-
-    def __init__(self, bc: dolfinx.fem.DirichletBC, V: dolfinx.fem.FunctionSpace):
-        super().__init__(bc._cpp_object)
-        self._V = V
-
-    @property
-    def function_space(self) -> dolfinx.fem.FunctionSpace:
-        return self._V
-
-
 def vertex_to_node(V: dolfinx.fem.FunctionSpace) -> np.ndarray:
     """Node (block dof) of each local vertex of a P1 space (-1 for vertices without one)."""
     msh = V.mesh
@@ -183,8 +170,7 @@ class RebarCoupling(Coupling):
             if node >= 0:
                 nodes.append(np.array([node]))
         nodes = np.unique(np.concatenate(nodes)).astype(np.int32)
-        bc = dolfinx.fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), nodes, W)
-        return [_SpaceBC(bc, W)]
+        return [dolfinx.fem.dirichletbc(np.zeros(3, dtype=PETSc.ScalarType), nodes, W)]
 
     def assemble(self, fields: list[dolfinx.fem.Function], layout: BlockLayout,
                  A: PETSc.Mat | None, b: PETSc.Vec | None) -> None:

@@ -28,8 +28,8 @@ class BarFamily:
     diameter: float
     steel: Steel = field(default_factory=Steel)
     element: str = "timoshenko"
-    n_r: int = 3
-    n_theta: int = 8
+    n_r: int = 4  # 4 x 12 fibres: fully plastic moment within 1.2 % (3 x 8: 2.6 %)
+    n_theta: int = 12
 
     def __post_init__(self) -> None:
         if self.element not in ELEMENTS:

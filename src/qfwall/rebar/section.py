@@ -46,7 +46,7 @@ def shear_factor_circle(nu: float) -> float:
     return 6.0 * (1.0 + nu) / (7.0 + 6.0 * nu)
 
 
-def circular_section(diameter: float, n_r: int = 3, n_theta: int = 8) -> FibreSection:
+def circular_section(diameter: float, n_r: int = 4, n_theta: int = 12) -> FibreSection:
     """Fibres of a disc (polar Gauss x uniform quadrature, see module docstring)."""
     if not (np.isfinite(diameter) and diameter > 0):
         raise ValueError(f"diameter = {diameter!r}: must be a finite number > 0 (m)")
