@@ -13,11 +13,15 @@ ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "demos" / "bar_tension.toml"
 
 
-def bar_case(overrides: list[str] | None = None, extra: dict | None = None) -> dict:
-    """The bar_tension demo, resolved, with ``--set`` overrides and a merged dict."""
+def bar_case(overrides: list[str] | None = None, extra: dict | None = None,
+             edit=None) -> dict:
+    """The bar_tension demo, resolved, with ``--set`` overrides, a merged dict and an
+    ``edit(data)`` callback (for arrays of tables, which ``--set`` cannot index)."""
     data = load_case(DEMO, overrides)
     if extra:
         data = merge(data, extra)
+    if edit is not None:
+        edit(data)
     return resolve_case(data)
 
 
