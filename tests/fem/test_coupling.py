@@ -127,3 +127,16 @@ def test_springs_validate_input():
     with pytest.raises(ValueError, match="stiffness"):
         PointSprings(points=[[0, 0, 0]], stiffness=[[-1.0, 0, 0]])
     assert MPI.COMM_WORLD.size >= 1
+
+
+def test_prestress_applied_first_and_held():
+    """A held (loaded = false) traction acts from step 0; the loaded one scales with lambda."""
+    case = _case()
+    case["tractions"].append({"boundary": "xmax", "traction": [-3 * F / A_BAR, 0.0, 0.0],
+                              "pressure": 0.0, "loaded": False})
+    d = build_driver(case, None)
+    d.run()
+    k = E * A_BAR / L_BAR
+    for r in d.rows:
+        assert r["u_end"] == pytest.approx((r["load_factor"] * F - 3 * F) / k, rel=1e-10)
+    assert d.rows[0]["load_factor"] == 0.0 and d.rows[0]["u_end"] < 0

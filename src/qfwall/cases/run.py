@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 from pathlib import Path
 
 from qfwall.cases.config import (
@@ -145,7 +146,8 @@ def _coupling_sections() -> dict:
     from qfwall.fem.coupling import COUPLING_MODULES, COUPLINGS
 
     for mod in COUPLING_MODULES:
-        importlib.import_module(mod)
+        if importlib.util.find_spec(mod) is not None:  # import errors propagate
+            importlib.import_module(mod)
     return COUPLINGS
 
 
@@ -153,6 +155,7 @@ def resolve_case(data: dict) -> dict:
     """Validate a case (mesh section by its builder's schema, coupling sections by theirs)."""
     from qfwall.fem.mesh import MESH_BUILDERS
 
+    couplings = _coupling_sections()  # also registers plug-in mesh kinds
     data = dict(data)
     mesh = data.pop("mesh", None)
     if not isinstance(mesh, dict):
@@ -160,7 +163,6 @@ def resolve_case(data: dict) -> dict:
     kind = mesh.get("kind", "box")
     if kind not in MESH_BUILDERS:
         raise CaseError(f"mesh.kind = {kind!r}: valid kinds are {', '.join(MESH_BUILDERS)}")
-    couplings = _coupling_sections()
     extra = {k: data.pop(k) for k in list(data) if k in couplings}
     out = resolve(data, SCHEMA)
     out["mesh"] = resolve({**mesh, "kind": kind}, MESH_BUILDERS[kind][0], "mesh")
@@ -172,10 +174,11 @@ def resolve_case(data: dict) -> dict:
 def keys_doc() -> str:
     from qfwall.fem.mesh import MESH_BUILDERS
 
+    sections = _coupling_sections()
     parts = [document(SCHEMA)]
     for kind, (schema, _) in MESH_BUILDERS.items():
         parts.append(f"\n[mesh] kind = {kind!r}:\n" + document(schema, "mesh"))
-    for sec, (schema, _) in _coupling_sections().items():
+    for sec, (schema, _) in sections.items():
         parts.append(f"\n[{sec}] (coupling):\n" + document(schema, sec))
     return "\n".join(parts)
 

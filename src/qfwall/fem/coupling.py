@@ -296,8 +296,9 @@ def register_coupling(section: str, schema: dict,
     COUPLINGS[section] = (schema, builder)
 
 
-#: modules imported by ``qfwall run`` so their ``register_coupling`` calls happen
-COUPLING_MODULES: list[str] = ["qfwall.fem.coupling"]
+#: modules imported by ``qfwall run`` (when they exist in the checkout) so that their
+#: ``register_coupling`` / ``register_mesh_builder`` calls happen before the case is read
+COUPLING_MODULES: list[str] = ["qfwall.fem.coupling", "qfwall.rebar.case", "qfwall.cases.wall"]
 
 
 def _build_springs(cfg: dict, problem: Any) -> list[Coupling]:
