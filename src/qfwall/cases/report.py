@@ -1,0 +1,350 @@
+"""``qfwall report DIR [--compare DIR2 ...] [--loads 2.0 4.2]``: figures and energy tables of
+an RC-wall run folder (written by ``qfwall run demos/wall/*.toml --out DIR``).
+
+Writes into DIR:
+
+- ``force_u9_u10.png``: horizontal force vs ``u9_u10`` (thesis fig. 5.15a, 5.18, 5.21), the
+  experimental failure load 4.71 MN marked; ``--compare`` overlays other runs (e.g. the three
+  formulations, fig. 5.15);
+- ``energy.csv`` / ``energy.png``: per half-cycle (``0 -> peak -> 0``: one *unloading* of the
+  non-alternated history, one *reversal* of the alternated one; figs. 5.19, 5.23) the loop
+  area ``int F d(u9 - u10)`` and the energy dissipated by concrete damage (``w_D_total``),
+  concrete friction (``w_mu_total``) and steel plasticity (``w_steel_dissipation``), plus
+  the external work and the energy balance error when the ``[wall]`` observer columns exist;
+- ``crack_<F>MN.png``: largest principal crack strain and ``eps_xx`` on the web (mean over the
+  thickness) at the written step nearest to each ``--loads`` level (fig. 5.17);
+- ``rebar_<F>MN.png``: axial plastic strain of the bars of the front face (fig. 5.20);
+- ``report.txt``: the numbers (peak force, steps, Newton iterations, energies).
+
+The force is the ``force`` column if the case defines it, else ``-reaction`` (the sum of the
+x reactions of the clamped face: the applied horizontal force by global equilibrium).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from qfwall.fem.plots import read_curves
+
+FAILURE_LOAD = 4.71e6  # N, experiment (thesis ch. 5 §3.3.1)
+MECHANISMS = {"damage": "w_D_total", "friction": "w_mu_total",
+              "steel": "w_steel_dissipation"}
+
+
+def force_of(c: dict[str, np.ndarray]) -> np.ndarray:
+    """Applied horizontal force (N): the ``force`` column or ``-reaction``."""
+    return c["force"] if "force" in c else -c["reaction"]
+
+
+def read_run(folder: Path) -> tuple[dict[str, np.ndarray], dict]:
+    folder = Path(folder)
+    path = folder / "curves.csv"
+    if not path.is_file():
+        raise FileNotFoundError(f"qfwall report: {path} not found (run qfwall run first)")
+    curves = {k: np.asarray(v) for k, v in read_curves(path).items()}
+    if not curves:
+        raise ValueError(f"qfwall report: {path} has no rows")
+    case = tomllib.loads((folder / "case.toml").read_text()) \
+        if (folder / "case.toml").is_file() else {}
+    return curves, case
+
+
+def half_cycles(control: np.ndarray, tol: float = 1e-9) -> list[tuple[int, int]]:
+    """Row intervals ``[i0, i1]`` from a zero of the control to the next zero after a
+    non-zero excursion (``0 -> peak -> 0``); a last excursion without return is omitted."""
+    scale = max(float(np.abs(control).max()), 1.0)
+    zero = np.abs(control) <= tol * scale
+    out, start = [], None
+    for i, z in enumerate(zero):
+        if z:
+            if start is not None and i > start + 1:
+                out.append((start, i))
+            start = i
+    return out
+
+
+def trapezoid(y: np.ndarray, x: np.ndarray) -> float:
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(x)))
+
+
+def external_work(c: dict[str, np.ndarray], i0: int, i1: int, case: dict) -> float | None:
+    """Work of the loads between rows i0 and i1 (J): the horizontal force on the mean
+    displacement of the loaded face(s) (``u_<boundary>`` of the ``[wall]`` observer) plus the
+    held prestress on the anchors (``u_anchors_y``). ``None`` without observer columns."""
+    sl = slice(i0, i1 + 1)
+    F = force_of(c)[sl]
+    tractions = [t for t in case.get("tractions", []) if t.get("loaded", True)]
+    faces = [t["boundary"] for t in tractions]
+    if not faces or any(f"u_{b}" not in c for b in faces):
+        return None
+    # share of the force on each face (tractions of equal area), the x component only
+    w = np.array([t["traction"][0] for t in tractions], dtype=float)
+    w = w / w.sum() if w.sum() else np.full(w.size, 1.0 / w.size)
+    W = sum(wk * trapezoid(F, c[f"u_{b}"][sl]) for wk, b in zip(w, faces, strict=True))
+    if "u_anchors_y" in c:
+        fy = sum(p["force"][1] for p in case.get("point_forces", [])
+                 if not p.get("loaded", True))
+        W += fy * float(c["u_anchors_y"][i1] - c["u_anchors_y"][i0])
+    return W
+
+
+def internal_work(c: dict[str, np.ndarray], i0: int, i1: int) -> float:
+    """Work of the concrete stresses + steel elastic and plastic work between rows (J)."""
+    keys = [k for k in ("w_ext_total", "w_steel_elastic", "w_steel_plastic_work") if k in c]
+    return float(sum(c[k][i1] - c[k][i0] for k in keys))
+
+
+def energy_table(c: dict[str, np.ndarray], case: dict) -> list[dict]:
+    """One row per half-cycle (see module docstring)."""
+    F, u = force_of(c), c["u9_u10"]
+    rows = []
+    for k, (i0, i1) in enumerate(half_cycles(c["control"])):
+        sl = slice(i0, i1 + 1)
+        j = i0 + int(np.argmax(np.abs(F[sl])))
+        row = {"half_cycle": k + 1, "step_start": int(c["step"][i0]),
+               "step_end": int(c["step"][i1]), "peak_force": float(F[j]),
+               "loop_area": trapezoid(F[sl], u[sl])}
+        for name, col in MECHANISMS.items():
+            row[f"dissipated_{name}"] = float(c[col][i1] - c[col][i0]) if col in c else 0.0
+        W = external_work(c, i0, i1, case)
+        if W is not None:
+            Wi = internal_work(c, i0, i1)
+            row["external_work"] = W
+            row["internal_work"] = Wi
+            row["balance_error"] = abs(W - Wi) / max(abs(W), 1e-300)
+        rows.append(row)
+    return rows
+
+
+def write_csv(rows: list[dict], path: Path) -> None:
+    if not rows:
+        path.write_text("half_cycle\n")
+        return
+    cols = list(rows[0])
+    lines = [",".join(cols)] + [",".join(f"{r[k]:.10g}" for k in cols) for r in rows]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _label(case: dict, folder: Path) -> str:
+    web = case.get("materials", {}).get("web", {})
+    parts = [folder.name, web.get("formulation", ""), case.get("rebar", {}).get("element", ""),
+             f"h={case.get('mesh', {}).get('size', '')}"]
+    return " ".join(str(p) for p in parts if p)
+
+
+def plot_force(runs: list[tuple[Path, dict, dict]], png: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for folder, c, case in runs:
+        ax.plot(1e3 * c["u9_u10"], 1e-6 * force_of(c), "-", lw=1.2, label=_label(case, folder))
+    ax.axhline(1e-6 * FAILURE_LOAD, color="k", ls="--", lw=0.8)
+    ax.axhline(-1e-6 * FAILURE_LOAD, color="k", ls="--", lw=0.8)
+    ax.text(ax.get_xlim()[0], 1e-6 * FAILURE_LOAD, " experimental failure 4.71 MN",
+            va="bottom", fontsize=8)
+    ax.set_xlabel("u9 - u10 (mm)")
+    ax.set_ylabel("horizontal force (MN)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(png, dpi=130)
+    plt.close(fig)
+
+
+def plot_energy(rows: list[dict], png: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    x = np.array([1e-6 * r["peak_force"] for r in rows])
+    width = 0.8 * (np.min(np.abs(np.diff(x))) if x.size > 1 else 0.5)
+    width = width if width > 0 else 0.2
+    bottom = np.zeros(x.size)
+    for name in MECHANISMS:
+        v = np.array([r[f"dissipated_{name}"] for r in rows])
+        ax.bar(x, v, width, bottom=bottom, label=f"{name}")
+        bottom += v
+    ax.plot(x, [r["loop_area"] for r in rows], "ko-", ms=3, label="loop area F d(u9-u10)")
+    ax.set_xlabel("peak force of the half-cycle (MN)")
+    ax.set_ylabel("energy (J)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png, dpi=130)
+    plt.close(fig)
+
+
+def nearest_written_step(folder: Path, c: dict, load: float) -> int | None:
+    """The step with fields written whose force is nearest ``load`` (N), on the first
+    branch reaching it (|F| up to its first maximum at or beyond ``load``)."""
+    import h5py
+
+    h5 = folder / "fields.h5"
+    if not h5.is_file():
+        return None
+    with h5py.File(h5, "r") as f:
+        written = {int(k) for k in f["Function/D"].keys()}
+    F = force_of(c)
+    steps = c["step"].astype(int)
+    reach = np.flatnonzero(np.abs(F) >= abs(load) * (1 - 1e-9))
+    end = int(reach[0]) if reach.size else F.size - 1
+    cand = [i for i in range(end + 1) if steps[i] in written]
+    if not cand:
+        return None
+    i = min(cand, key=lambda i: abs(abs(F[i]) - abs(load)))
+    return int(steps[i])
+
+
+def _web_material(case: dict) -> int:
+    for i, (_, m) in enumerate(case.get("materials", {}).items()):
+        if "web" in m.get("regions", []):
+            return i
+    return 0
+
+
+def web_map(folder: Path, step: int, case: dict) -> dict[str, np.ndarray]:
+    """Web cell fields on the (x, y) grid, thickness-weighted mean over z: edges ``xe``,
+    ``ye`` and images ``eps_f_max``, ``eps_xx`` (ny, nx)."""
+    import h5py
+
+    with h5py.File(folder / "fields.h5", "r") as f:
+        X = f["Mesh/mesh/geometry"][...]
+        T = f["Mesh/mesh/topology"][...]
+        mat = f[f"Function/material/{step}"][:, 0]
+        ef = f[f"Function/eps_f_max/{step}"][:, 0]
+        exx = f[f"Function/eps/{step}"][:, 0]
+    web = np.isclose(mat, _web_material(case))
+    xc = X[T[web]]  # (n, 8, 3)
+    lo, hi = xc.min(axis=1), xc.max(axis=1)
+    r = 1e-7
+    xe = np.unique(np.round(np.concatenate([lo[:, 0], hi[:, 0]]) / r) * r)
+    ye = np.unique(np.round(np.concatenate([lo[:, 1], hi[:, 1]]) / r) * r)
+    ix = np.searchsorted(xe, np.round(lo[:, 0] / r) * r)
+    iy = np.searchsorted(ye, np.round(lo[:, 1] / r) * r)
+    dz = hi[:, 2] - lo[:, 2]
+    out = {"xe": xe, "ye": ye}
+    for name, v in (("eps_f_max", ef[web]), ("eps_xx", exx[web])):
+        num = np.zeros((ye.size - 1, xe.size - 1))
+        den = np.zeros_like(num)
+        np.add.at(num, (iy, ix), v * dz)
+        np.add.at(den, (iy, ix), dz)
+        out[name] = num / np.where(den > 0, den, 1.0)
+    return out
+
+
+def plot_crack(folder: Path, step: int, force: float, case: dict, png: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    m = web_map(folder, step, case)
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for ax, name, cmap in ((axes[0], "eps_f_max", "magma_r"), (axes[1], "eps_xx", "RdBu_r")):
+        img = m[name]
+        if name == "eps_xx":
+            v = float(np.abs(img).max()) or 1.0
+            pc = ax.pcolormesh(m["xe"], m["ye"], img, cmap=cmap, vmin=-v, vmax=v)
+        else:
+            pc = ax.pcolormesh(m["xe"], m["ye"], img, cmap=cmap, vmin=0.0)
+        fig.colorbar(pc, ax=ax, label=name)
+        ax.set_aspect("equal")
+        ax.set_ylabel("y (m)")
+    axes[0].set_title(f"web at {1e-6 * force:.2f} MN (step {step}), mean over the thickness")
+    axes[1].set_xlabel("x (m)")
+    fig.tight_layout()
+    fig.savefig(png, dpi=130)
+    plt.close(fig)
+
+
+def plot_rebar(folder: Path, step: int, force: float, png: Path) -> float | None:
+    """Bars of the front face (z > 0) coloured by axial plastic strain; returns its max."""
+    import h5py
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+
+    h5 = folder / "rebar.h5"
+    if not h5.is_file():
+        return None
+    with h5py.File(h5, "r") as f:
+        X = f["Mesh/mesh/geometry"][...]
+        T = f["Mesh/mesh/topology"][...]
+        ep = f[f"Function/rebar_eps_p/{step}"][:, 0]
+    seg = X[T]
+    front = (seg[:, :, 2] > 0).all(axis=1)
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    lc = LineCollection(seg[front][:, :, :2], array=np.abs(ep[front]), cmap="viridis", lw=2)
+    ax.add_collection(lc)
+    ax.autoscale()
+    ax.set_aspect("equal")
+    fig.colorbar(lc, ax=ax, label="|axial plastic strain|")
+    ax.set_title(f"front-face bars at {1e-6 * force:.2f} MN (step {step})")
+    fig.tight_layout()
+    fig.savefig(png, dpi=130)
+    plt.close(fig)
+    return float(np.abs(ep).max()) if ep.size else 0.0
+
+
+def summary(c: dict[str, np.ndarray], rows: list[dict]) -> list[str]:
+    F = force_of(c)
+    its = c["newton_iterations"][1:]
+    mean, mx = (its.mean(), int(its.max())) if its.size else (0.0, 0)
+    lines = [f"steps {int(c['step'][-1])}, cuts {int(c['cuts'].sum())}, Newton iterations per "
+             f"step mean {mean:.2f} max {mx}",
+             f"peak force {1e-6 * F.max():.4f} MN, min force {1e-6 * F.min():.4f} MN, "
+             f"u9-u10 at peak {1e3 * c['u9_u10'][int(np.argmax(F))]:.4f} mm"]
+    for k in ("w_D_total", "w_mu_total", "w_steel_dissipation", "w_ext_total"):
+        if k in c:
+            lines.append(f"{k} at the end {c[k][-1]:.6g} J")
+    for r in rows:
+        s = (f"half-cycle {r['half_cycle']}: peak {1e-6 * r['peak_force']:.3f} MN, loop "
+             f"{r['loop_area']:.4g} J, damage {r['dissipated_damage']:.4g} J, friction "
+             f"{r['dissipated_friction']:.4g} J, steel {r['dissipated_steel']:.4g} J")
+        if "balance_error" in r:
+            s += (f", external work {r['external_work']:.4g} J, balance error "
+                  f"{r['balance_error']:.2%}")
+        lines.append(s)
+    return lines
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("dir", help="run folder (qfwall run ... --out DIR)")
+    parser.add_argument("--compare", nargs="*", default=[], metavar="DIR",
+                        help="other run folders overlaid on the force curve")
+    parser.add_argument("--loads", nargs="*", type=float, default=[2.0, 4.2],
+                        help="force levels (MN) of the crack-pattern and rebar figures")
+
+
+def main(args: argparse.Namespace) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    folder = Path(args.dir)
+    try:
+        c, case = read_run(folder)
+        runs = [(folder, c, case)] + [(Path(d), *read_run(Path(d))) for d in args.compare]
+    except (FileNotFoundError, ValueError) as exc:
+        raise SystemExit(str(exc)) from exc
+    for f, cc, _ in runs:
+        if "u9_u10" not in cc:
+            raise SystemExit(f"qfwall report: {f}/curves.csv has no u9_u10 column")
+    plot_force(runs, folder / "force_u9_u10.png")
+    rows = energy_table(c, case)
+    write_csv(rows, folder / "energy.csv")
+    if rows:
+        plot_energy(rows, folder / "energy.png")
+    lines = summary(c, rows)
+    for load in args.loads:
+        step = nearest_written_step(folder, c, 1e6 * load)
+        if step is None:
+            lines.append(f"{load} MN: no written fields")
+            continue
+        i = int(np.flatnonzero(c["step"].astype(int) == step)[0])
+        F = float(force_of(c)[i])
+        plot_crack(folder, step, F, case, folder / f"crack_{load:g}MN.png")
+        ep = plot_rebar(folder, step, F, folder / f"rebar_{load:g}MN.png")
+        lines.append(f"{load} MN: step {step} at {1e-6 * F:.3f} MN"
+                     + (f", max |rebar plastic strain| {ep:.3g}" if ep is not None else ""))
+    (folder / "report.txt").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
