@@ -17,7 +17,7 @@ import numba
 import numpy as np
 
 from qfwall.material import layout as L
-from qfwall.material.spectral import eigvals, positive_part, square
+from qfwall.material.spectral import FASTMATH, eigvals, positive_part, square
 
 #: eq. 4.58 prints k0/K <I1(C:eps)>_-; the spec reads the mean stress: <tr sig~>_- / (3 K)
 DISSIPATION_TRACE_FACTOR = 3.0
@@ -38,7 +38,7 @@ _WD = L.W_D
 _WMU = L.W_MU
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def sigmoid(z: float) -> float:
     """``1/(1+exp(-z))`` without overflow."""
     if z >= 0.0:
@@ -47,14 +47,14 @@ def sigmoid(z: float) -> float:
     return ez / (1.0 + ez)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def closure_theta(tr_eps_f: float, I_max: float, eps0: float, alpha0: float) -> float:
     """Closure function ``theta = 1 - 1/(1 + exp(-alpha0 tr eps_f / r))`` (eq. 4.70), stable."""
     r = max(I_max, R_FLOOR * eps0)
     return sigmoid(-alpha0 * tr_eps_f / r)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def theta_of_state(state, props, out):
     """``out[p]`` = theta of committed states (0 where closure is off: no recovery)."""
     for p in range(state.shape[0]):
@@ -65,7 +65,7 @@ def theta_of_state(state, props, out):
             out[p] = closure_theta(tr, state[p, _IMAX], props[p, L.P_EPS0], props[p, L.P_ALPHA0])
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _apply_C(lam, G2, v, out):
     """``out = C : v`` for isotropic C in Mandel: ``lam tr(v) 1 + 2G v``."""
     t = lam * (v[0] + v[1] + v[2])
@@ -75,67 +75,79 @@ def _apply_C(lam, G2, v, out):
         out[a] += t
 
 
-@numba.njit(cache=True)
-def _point(eps, sn, pr, sig, K, snew, w, T):
-    """Update one point; ``w`` (12, 6) and ``T`` (6, 6) are scratch. Returns OK or FAILED."""
-    E = pr[L.P_E]
-    nu = pr[L.P_NU]
-    eps0 = pr[L.P_EPS0]
-    B0 = pr[L.P_B0]
-    k0 = pr[L.P_K0]
-    alpha0 = pr[L.P_ALPHA0]
-    mu0 = pr[L.P_MU0]
-    D_max = pr[L.P_DMAX]
-    form = int(pr[L.P_FORMULATION])
-    closure = pr[L.P_CLOSURE] != 0.0
-    friction = pr[L.P_FRICTION] != 0.0
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, ef, sf, efp_inc,
+           dth, dCef, T):
+    """Update point ``p`` of the 2D/3D arrays. Everything after ``snew`` is 1D scratch (6,)
+    except ``T`` (6, 6): no array views are created per point (their reference counting
+    costs as much as the law). Returns OK or FAILED."""
+    for a in range(6):
+        eps[a] = eps_all[p, a]
+    E = pr[p, L.P_E]
+    nu = pr[p, L.P_NU]
+    eps0 = pr[p, L.P_EPS0]
+    B0 = pr[p, L.P_B0]
+    k0 = pr[p, L.P_K0]
+    alpha0 = pr[p, L.P_ALPHA0]
+    mu0 = pr[p, L.P_MU0]
+    D_max = pr[p, L.P_DMAX]
+    form = int(pr[p, L.P_FORMULATION])
+    closure = pr[p, L.P_CLOSURE] != 0.0
+    friction = pr[p, L.P_FRICTION] != 0.0
     lam = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
     G2 = E / (1.0 + nu)
     Kb = E / (3.0 * (1.0 - 2.0 * nu))
     Y0 = 0.5 * E * eps0 * eps0
 
-    st = w[0]  # effective stress C:eps
-    e2 = w[1]  # eps.eps
-    ep = w[2]  # <eps>_+
-    dD = w[3]  # dD/deps
-    tmp = w[4]
-    sm = w[5]  # <sig~>_-
     _apply_C(lam, G2, eps, st)
     for a in range(6):
         dD[a] = 0.0
 
     # --- damage (eq. 4.53-4.61) -----------------------------------------------------
-    e1, e2v, e3 = eigvals(eps)
-    square(eps, e2)
-    npos2 = positive_part(eps, e2, e1, e2v, e3, 1.0, ep)
-    npos = math.sqrt(npos2)
-    eps_eq = npos
     tr_eps = eps[0] + eps[1] + eps[2]
     tr_st = 3.0 * Kb * tr_eps
-    if form == 1 and tr_st < 0.0:  # dissipation, eq. 4.58 (mean-stress reading)
-        eps_eq += k0 * tr_st / (DISSIPATION_TRACE_FACTOR * Kb)
+    D_n = sn[p, _D]
+    # Cheap exact shortcut: eps_eq <= |<eps>_+| <= |eps| and D_tr grows with Ybar and falls
+    # with kappa >= 1, so if the bound (|eps|, kappa = 1) cannot load, nothing is loading and
+    # neither the principal values nor kappa are needed (D = D_n, dD/deps = 0).
+    nf2 = 0.0
+    for a in range(6):
+        nf2 += eps[a] * eps[a]
+    Y_ub = 0.5 * E * eps0 * math.sqrt(nf2)
+    maybe = Y_ub > Y0
+    if maybe and D_n > 0.0:
+        maybe = 1.0 - (Y0 / Y_ub) * math.exp(-B0 * (Y_ub - Y0)) > D_n
+    npos = 0.0
+    eps_eq = 0.0
     kappa = 1.0
     ratio = 0.0
     nneg = 0.0
     nst = 0.0
-    if form == 2 and k0 != 0.0:  # consolidation, eq. 4.59-4.61
-        nst2 = 0.0
-        for a in range(6):
-            nst2 += st[a] * st[a]
-        if nst2 > 0.0:
-            s1 = lam * tr_eps + G2 * e1  # principal effective stresses (same order as eps)
-            s2 = lam * tr_eps + G2 * e2v
-            s3 = lam * tr_eps + G2 * e3
-            # <sig~>_- from the projectors of eps: sig~ = lam tr 1 + 2G eps is a polynomial of eps
-            nneg2 = positive_part(st, _sq(st, tmp), s1, s2, s3, -1.0, sm)
-            nneg = math.sqrt(nneg2)
-            nst = math.sqrt(nst2)
-            ratio = nneg / nst
-            kappa = 1.0 + k0 * ratio
+    if maybe:
+        e1, e2v, e3 = eigvals(eps)
+        square(eps, e2)
+        npos2 = positive_part(eps, e2, e1, e2v, e3, 1.0, ep)
+        npos = math.sqrt(npos2)
+        eps_eq = npos
+        if form == 1 and tr_st < 0.0:  # dissipation, eq. 4.58 (mean-stress reading)
+            eps_eq += k0 * tr_st / (DISSIPATION_TRACE_FACTOR * Kb)
+        if form == 2 and k0 != 0.0:  # consolidation, eq. 4.59-4.61
+            nst2 = 0.0
+            for a in range(6):
+                nst2 += st[a] * st[a]
+            if nst2 > 0.0:
+                s1 = lam * tr_eps + G2 * e1  # principal effective stresses (same order as eps)
+                s2 = lam * tr_eps + G2 * e2v
+                s3 = lam * tr_eps + G2 * e3
+                # <sig~>_- by projectors: sig~ = lam tr 1 + 2G eps is a polynomial of eps
+                nneg2 = positive_part(st, _sq(st, tmp), s1, s2, s3, -1.0, sm)
+                nneg = math.sqrt(nneg2)
+                nst = math.sqrt(nst2)
+                ratio = nneg / nst
+                kappa = 1.0 + k0 * ratio
     Ybar = 0.5 * E * eps0 * eps_eq
-    D_n = sn[_D]
     D = D_n
-    if Ybar > Y0:
+    if maybe and Ybar > Y0:
         ex = math.exp(-(B0 / kappa) * (Ybar - Y0))
         D_tr = 1.0 - (Y0 / Ybar) * ex
         if D_tr > D_n:  # loading
@@ -158,37 +170,36 @@ def _point(eps, sn, pr, sig, K, snew, w, T):
                     # d kappa / d sig~ = k0 (<sig~>_-/(|<sig~>_-| |sig~|) - ratio sig~/|sig~|^2)
                     for a in range(6):
                         tmp[a] = k0 * (sm[a] / (nneg * nst) - ratio * st[a] / (nst * nst))
-                    _apply_C(lam, G2, tmp, w[6])  # chain through sig~ = C:eps (C symmetric)
+                    _apply_C(lam, G2, tmp, dk)  # chain through sig~ = C:eps (C symmetric)
                     for a in range(6):
-                        dD[a] += dD_dk * w[6][a]
+                        dD[a] += dD_dk * dk[a]
 
     # matrix stress and tangent: (1-D) C - sig~ (x) dD/deps
     for i in range(6):
-        sig[i] = (1.0 - D) * st[i]
+        sig[p, i] = (1.0 - D) * st[i]
         for j in range(6):
-            K[i, j] = -st[i] * dD[j]
-        K[i, i] += (1.0 - D) * G2
+            K[p, i, j] = -st[i] * dD[j]
+        K[p, i, i] += (1.0 - D) * G2
     for i in range(3):
         for j in range(3):
-            K[i, j] += (1.0 - D) * lam
+            K[p, i, j] += (1.0 - D) * lam
 
     # --- cracks: closure (eq. 4.65-4.70) and friction (eq. 4.75-4.80) -----------------
-    ef = w[7]
     for a in range(6):
         ef[a] = D * eps[a]
     x = D * tr_eps
-    I_max = max(sn[_IMAX], x)
+    I_max = max(sn[p, _IMAX], x)
     dwmu = 0.0
-    sf = w[8]
-    efp_inc = w[9]
     for a in range(6):
         sf[a] = 0.0
         efp_inc[a] = 0.0
-    if closure:
+    if closure and D == 0.0 and D_n == 0.0:  # never damaged: no cracks, nothing to close
+        for a in range(6):
+            sf[a] = sn[p, _SF + a]
+    elif closure:
         r = max(I_max, R_FLOOR * eps0)
         theta = sigmoid(-alpha0 * x / r)
         # d theta / d eps: zero when r = x (new maximum, ratio fixed at 1)
-        dth = w[10]
         if r == x:
             for a in range(6):
                 dth[a] = 0.0
@@ -198,12 +209,11 @@ def _point(eps, sn, pr, sig, K, snew, w, T):
                 dth[a] = c * tr_eps * dD[a]
             for a in range(3):
                 dth[a] += c * D
-        dCef = w[11]  # C : (eps_f - eps_f_n)
         for a in range(6):
-            tmp[a] = ef[a] - sn[_EF + a]
+            tmp[a] = ef[a] - sn[p, _EF + a]
         _apply_C(lam, G2, tmp, dCef)
         for a in range(6):
-            sf[a] = sn[_SF + a] + theta * dCef[a]
+            sf[a] = sn[p, _SF + a] + theta * dCef[a]
         # T = d sig_f_trial / d eps = dCef (x) dth + theta D C + theta sig~ (x) dD
         for i in range(6):
             for j in range(6):
@@ -235,70 +245,70 @@ def _point(eps, sn, pr, sig, K, snew, w, T):
                     sf[a] = s_new
                 for a in range(3):
                     sf[a] += ps3
-                # tangent of the return: dp = 1.T ; ds = T - 1/3 1 (x) dp
-                dp = w[10]  # reuse (dth no longer needed)
+                # tangent of the return, with dp = 1.T, ds = T - 1/3 1 (x) dp (s deviatoric):
+                # dsig_f = cr T + s_trial (x) dc + (1 - cr)/3 1 (x) dp,
+                # dc = -mu0 dp / q + mu0 ptr dq / q^2, dq = s_trial . T / (2 q)
                 for j in range(6):
-                    dp[j] = T[0, j] + T[1, j] + T[2, j]
-                for j in range(6):
+                    dpj = T[0, j] + T[1, j] + T[2, j]
                     dq = 0.0
                     for a in range(6):
-                        dsa = T[a, j] - (dp[j] / 3.0 if a < 3 else 0.0)
-                        dq += tmp[a] * dsa
+                        dq += tmp[a] * T[a, j]
                     dq /= 2.0 * q
-                    dc = -mu0 * dp[j] / q + mu0 * ptr * dq / (q * q)
+                    dc = -mu0 * dpj / q + mu0 * ptr * dq / (q * q)
                     for a in range(6):
-                        dsa = T[a, j] - (dp[j] / 3.0 if a < 3 else 0.0)
-                        K[a, j] += cr * dsa + tmp[a] * dc
+                        K[p, a, j] += cr * T[a, j] + tmp[a] * dc
+                    cp = (1.0 - cr) / 3.0 * dpj
                     for a in range(3):
-                        K[a, j] += dp[j] / 3.0
+                        K[p, a, j] += cp
         if not slid:
             for i in range(6):
                 for j in range(6):
-                    K[i, j] += T[i, j]
+                    K[p, i, j] += T[i, j]
         for a in range(6):
-            sig[a] += sf[a]
+            sig[p, a] += sf[a]
 
     # --- state and energies (spec §3) ----------------------------------------------
     dwext = 0.0
     Yn = 0.0
     Yc = 0.0
-    _apply_C(lam, G2, sn[_E:_E + 6], tmp)
     for a in range(6):
-        dwext += 0.5 * (sn[_S + a] + sig[a]) * (eps[a] - sn[_E + a])
-        Yn += 0.5 * sn[_E + a] * tmp[a]
+        dk[a] = sn[p, _E + a]
+    _apply_C(lam, G2, dk, tmp)
+    for a in range(6):
+        dwext += 0.5 * (sn[p, _S + a] + sig[p, a]) * (eps[a] - sn[p, _E + a])
+        Yn += 0.5 * sn[p, _E + a] * tmp[a]
         Yc += 0.5 * eps[a] * st[a]
-    snew[_D] = D
-    snew[_IMAX] = I_max
+    snew[p, _D] = D
+    snew[p, _IMAX] = I_max
     for a in range(6):
-        snew[_EF + a] = ef[a]
-        snew[_SF + a] = sf[a]
-        snew[_EFP + a] = sn[_EFP + a] + efp_inc[a]
-        snew[_S + a] = sig[a]
-        snew[_E + a] = eps[a]
-    snew[_WEXT] = sn[_WEXT] + dwext
-    snew[_WD] = sn[_WD] + 0.5 * (Yn + Yc) * (D - D_n)
-    snew[_WMU] = sn[_WMU] + dwmu
+        snew[p, _EF + a] = ef[a]
+        snew[p, _SF + a] = sf[a]
+        snew[p, _EFP + a] = sn[p, _EFP + a] + efp_inc[a]
+        snew[p, _S + a] = sig[p, a]
+        snew[p, _E + a] = eps[a]
+    snew[p, _WEXT] = sn[p, _WEXT] + dwext
+    snew[p, _WD] = sn[p, _WD] + 0.5 * (Yn + Yc) * (D - D_n)
+    snew[p, _WMU] = sn[p, _WMU] + dwmu
 
-    ok = True
+    # any NaN/inf makes the sum non-finite
+    acc = 0.0
     for a in range(6):
-        if not math.isfinite(sig[a]):
-            ok = False
+        acc += sig[p, a]
         for b in range(6):
-            if not math.isfinite(K[a, b]):
-                ok = False
-    for c in range(snew.shape[0]):
-        if not math.isfinite(snew[c]):
-            ok = False
+            acc += K[p, a, b]
+    for c in range(snew.shape[1]):
+        acc += snew[p, c]
+    ok = math.isfinite(acc)
     return L.OK if ok else L.FAILED
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _sq(m, out):
     square(m, out)
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def update(eps, state_n, props, sig, tangent, state_new, status) -> int:
     """Update ``n`` points (continuum spec §1-§4).
 
@@ -310,7 +320,19 @@ def update(eps, state_n, props, sig, tangent, state_new, status) -> int:
     stress and tangent and ``state_new = state_n``: never NaN without FAILED.
     """
     n = eps.shape[0]
-    w = np.empty((12, 6))
+    e_l = np.empty(6)
+    st = np.empty(6)
+    e2 = np.empty(6)
+    ep = np.empty(6)
+    dD = np.empty(6)
+    tmp = np.empty(6)
+    sm = np.empty(6)
+    dk = np.empty(6)
+    ef = np.empty(6)
+    sf = np.empty(6)
+    efp_inc = np.empty(6)
+    dth = np.empty(6)
+    dCef = np.empty(6)
     T = np.empty((6, 6))
     nfail = 0
     for p in range(n):
@@ -319,8 +341,9 @@ def update(eps, state_n, props, sig, tangent, state_new, status) -> int:
             if not math.isfinite(eps[p, a]):
                 good = False
         if good:
-            st = _point(eps[p], state_n[p], props[p], sig[p], tangent[p], state_new[p], w, T)
-            good = st == L.OK
+            st_p = _point(p, eps, state_n, props, sig, tangent, state_new, e_l, st, e2, ep, dD,
+                          tmp, sm, dk, ef, sf, efp_inc, dth, dCef, T)
+            good = st_p == L.OK
         if good:
             status[p] = L.OK
         else:

@@ -19,10 +19,12 @@ import math
 import numba
 
 SQRT2 = math.sqrt(2.0)
+#: LLVM fast-math flags that keep NaN/inf semantics (the kernel flags non-finite results)
+FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 INV_SQRT2 = 1.0 / SQRT2
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def eigvals(m):
     """Principal values ``e1 >= e2 >= e3`` of the Mandel 6-vector ``m``.
 
@@ -44,26 +46,36 @@ def eigvals(m):
     if p2 <= 1e-300 or p2 <= (1e-32 * q * q):
         return q, q, q
     p = math.sqrt(p2)
-    b00 = a00 / p
-    b11 = a11 / p
-    b22 = a22 / p
-    b01 = a01 / p
-    b02 = a02 / p
-    b12 = a12 / p
+    ip = 1.0 / p
+    b00 = a00 * ip
+    b11 = a11 * ip
+    b22 = a22 * ip
+    b01 = a01 * ip
+    b02 = a02 * ip
+    b12 = a12 * ip
     detb = (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
             + b02 * (b01 * b12 - b11 * b02))
     r = 0.5 * detb
-    if r <= -1.0:
-        phi = math.pi / 3.0
-    elif r >= 1.0:
-        phi = 0.0
+    # isolated value of the scaled deviator (eigenvalues 2 cos(phi + 2k pi/3)): the largest
+    # if r >= 0, else the smallest; 2 cos(acos(r)/3) is evaluated as the root of
+    # t^3 - 3 t - 2 r = 0 in [1, 2] (Newton from t = 2, monotone) to avoid acos/cos
+    ra = abs(r)
+    if ra >= 1.0:
+        t = 2.0
     else:
-        phi = math.acos(r) / 3.0
-    # isolated value of the scaled deviator: largest if r >= 0, else smallest
-    if r >= 0.0:
-        lam = 2.0 * math.cos(phi)
-    else:
-        lam = 2.0 * math.cos(phi + 2.0 * math.pi / 3.0)
+        t = 2.0
+        for _ in range(60):
+            f = t * t * t - 3.0 * t - 2.0 * ra
+            d = 3.0 * t * t - 3.0
+            if d <= 0.0:
+                break
+            dt = f / d
+            t -= dt
+            if dt <= 1e-10 * t:  # the Rayleigh quotient below squares the error
+                break
+        if t < 1.0:
+            t = 1.0
+    lam = t if r >= 0.0 else -t
     # rows of (b - lam 1); its null vector by the largest cross product
     r00 = b00 - lam
     r11 = b11 - lam
@@ -131,7 +143,7 @@ def eigvals(m):
     return e1, e2, e3
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def square(m, out):
     """``out = m . m`` (matrix square of a symmetric tensor), Mandel in and out."""
     a00 = m[0]
@@ -148,7 +160,7 @@ def square(m, out):
     out[5] = SQRT2 * (a00 * a01 + a01 * a11 + a02 * a12)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def add_projector(m, m2, ei, ej, ek, c, out):
     """``out += c * P_i`` with ``P_i = (m - ej)(m - ek)/((ei - ej)(ei - ek))`` (Sylvester)."""
     f = c / ((ei - ej) * (ei - ek))
@@ -160,7 +172,7 @@ def add_projector(m, m2, ei, ej, ek, c, out):
         out[a] += f * pr
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def positive_part(m, m2, e1, e2, e3, sgn, out):
     """``out = <m>_+`` (``sgn = 1``) or ``<m>_-`` (``sgn = -1``) from sorted principal values.
 

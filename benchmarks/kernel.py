@@ -1,0 +1,123 @@
+"""Benchmark of the material kernel (issue 3): point updates per second, JIT compile time.
+
+    docker/run python3 benchmarks/kernel.py [--n 1000000] [--repeat 3]
+
+For each regime (elastic, damage loading, unloading with closure, sliding) it builds 10^6
+committed states, checks that the points really are in that regime, and times one
+``update`` call (stress + consistent tangent + trial state) after JIT warm-up, on one core
+(the kernel is a serial loop). Then it measures the JIT compile time of ``update`` in a fresh
+interpreter with an empty Numba cache, and with the cache it has just written.
+Goal (issue 3): >= 3e6 updates/s on one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from qfwall.material import MaterialParams, update
+from qfwall.material import layout as L
+
+BASE = dict(E=30e9, nu=0.2, eps0=1e-4, B0=4e-3, k0=4.5, formulation="consolidation",
+            alpha0=6.5, mu0=2.89, closure=True, friction=False)
+
+
+def arrays(n):
+    return (np.zeros((n, 6)), np.zeros((n, 6, 6)), np.zeros((n, L.NSTATE)),
+            np.zeros(n, dtype=np.int32))
+
+
+def step(eps, state, props):
+    sig, K, new, status = arrays(eps.shape[0])
+    nfail = update(eps, state, props, sig, K, new, status)
+    assert nfail == 0
+    return new
+
+
+def regimes(n, rng):
+    """(name, eps, state, props, fraction of points in the regime)."""
+    out = []
+    p = MaterialParams.from_mapping(BASE)
+    props = p.props(n)
+    zero = np.zeros((n, L.NSTATE))
+    e = rng.normal(size=(n, 6)) * 0.2e-4
+    new = step(e, zero, props)
+    out.append(("elastic", e, zero, props, np.mean(new[:, L.D] == 0)))
+    e1 = rng.normal(size=(n, 6)) * 0.5e-4
+    e1[:, :3] += 1.5e-4
+    st = step(e1, zero, props)
+    e2 = st[:, L.EPS] * 1.2
+    new = step(e2, st, props)
+    out.append(("damage loading", e2, st, props, np.mean(new[:, L.D] > st[:, L.D])))
+    e3 = st[:, L.EPS] * -0.5  # unloading into closure
+    new = step(e3, st, props)
+    theta_moved = np.abs(new[:, L.SIG_F] - st[:, L.SIG_F]).sum(1) > 0
+    out.append(("unloading with closure", e3, st, props,
+                np.mean((new[:, L.D] == st[:, L.D]) & theta_moved)))
+    pf = MaterialParams.from_mapping({**BASE, "friction": True, "mu0": 0.1})
+    propsf = pf.props(n)
+    stf = step(e1, zero, propsf)
+    e4 = stf[:, L.EPS].copy()
+    e4[:, :3] *= 0.3
+    e4[:, 3:] += rng.choice([-1.0, 1.0], size=(n, 3)) * 4e-4
+    new = step(e4, stf, propsf)
+    out.append(("sliding", e4, stf, propsf, np.mean(new[:, L.W_MU] > stf[:, L.W_MU])))
+    return out
+
+
+COMPILE = """
+import time
+t = time.perf_counter()
+import numpy as np
+from qfwall.material import MaterialParams, update
+from qfwall.material import layout as L
+t_import = time.perf_counter() - t
+p = MaterialParams.from_mapping({base!r})
+t = time.perf_counter()
+update(np.full((1, 6), 1e-4), np.zeros((1, L.NSTATE)), p.props(1), np.zeros((1, 6)),
+       np.zeros((1, 6, 6)), np.zeros((1, L.NSTATE)), np.zeros(1, dtype=np.int32))
+print(t_import, time.perf_counter() - t)
+"""
+
+
+def compile_times() -> list[tuple[str, float, float]]:
+    res = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for label in ("empty cache (compile)", "warm cache (load)"):
+            out = subprocess.run([sys.executable, "-c", COMPILE.format(base=BASE)], env=env,
+                                 capture_output=True, text=True, check=True).stdout.split()
+            res.append((label, float(out[0]), float(out[1])))
+    return res
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=1_000_000)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    rng = np.random.default_rng(0)
+    print(f"material kernel benchmark: n = {args.n} points, best of {args.repeat}, one core")
+    for name, eps, state, props, frac in regimes(args.n, rng):
+        sig, K, new, status = arrays(args.n)
+        update(eps[:10], state[:10], props[:10], sig[:10], K[:10], new[:10], status[:10])
+        best = np.inf
+        for _ in range(args.repeat):
+            t = time.perf_counter()
+            update(eps, state, props, sig, K, new, status)
+            best = min(best, time.perf_counter() - t)
+        print(f"  {name:24s} {args.n / best / 1e6:6.2f} e6 updates/s  ({best * 1e3:7.1f} ms, "
+              f"{100 * frac:5.1f} % of points in this regime)")
+    for label, t_import, t_first in compile_times():
+        print(f"  JIT, {label:22s}: first update call {t_first:6.2f} s "
+              f"(import {t_import:.2f} s)")
+
+
+if __name__ == "__main__":
+    main()
