@@ -119,6 +119,36 @@ def fit_alpha0(x: np.ndarray, proportion: np.ndarray, bounds: tuple[float, float
                    bracketed=bool(bounds[0] < a < bounds[1]), extra={"points": int(x.size)})
 
 
+def fit_alpha0_driver(x: np.ndarray, proportion: np.ndarray,
+                      theta_along: Callable[[float], tuple[np.ndarray, np.ndarray]],
+                      x0: float = 6.5, bounds: tuple[float, float] = (0.05, 100.0)) -> Inverse:
+    """alpha0 by least squares of the continuum closed-crack proportion, computed by the
+    point driver along the same unloading (``theta_along(alpha0) -> (ratio, theta)``, ratio
+    decreasing), to the lattice ``proportion`` at the shared abscissa ``x = eps/eps_u``.
+
+    Unlike :func:`fit_alpha0`, this accounts for the continuum's own residual strains:
+    along an unloading the closure reference ``tr eps_f / I_max`` is not ``eps/eps_u``
+    (the incremental crack stress of eq. 4.66 changes the lateral strains), so the
+    sigmoid fitted on the axial ratio is not the law's alpha0. Residual: RMS of the misfit."""
+    x, p = np.asarray(x, float), np.asarray(proportion, float)
+    ok = np.isfinite(x) & np.isfinite(p)
+    x, p = x[ok], p[ok]
+    if x.size < 2:
+        raise ValueError("fit_alpha0_driver: need >= 2 finite (ratio, proportion) points")
+
+    def residuals(a):
+        ratio, theta = theta_along(float(a[0]))
+        return np.interp(x, ratio[::-1], theta[::-1]) - p
+
+    x0 = min(max(x0, bounds[0] * 1.01), bounds[1] * 0.99)
+    sol = optimize.least_squares(residuals, [x0], bounds=bounds, diff_step=1e-3, xtol=1e-8)
+    a = float(sol.x[0])
+    return Inverse("alpha0", a, float(np.sqrt(np.mean(sol.fun**2))),
+                   "RMS of continuum theta - lattice closed-crack proportion along the "
+                   "unloading (point driver)", bracketed=bool(bounds[0] < a < bounds[1]),
+                   extra={"points": int(x.size), "evaluations": int(sol.nfev)})
+
+
 def solve_scalar(name: str, f: Callable[[float], float], target: float, grid: np.ndarray,
                  pick: str = "largest", xtol: float = 1e-6) -> Inverse:
     """Solve ``f(p) = target`` over ``grid`` (see module docstring). ``pick``: which root

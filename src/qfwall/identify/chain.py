@@ -1,0 +1,344 @@
+"""The identification chain (thesis §5.2, identification spec steps 1-7) on lattice records.
+
+Input: :class:`LatticeData` (tension realizations, load-unload cycles at several eps_f_max,
+optional shear/compression peaks), produced by :mod:`qfwall.identify.lattice_runs` or by
+any other virtual-test source (the synthetic round-trip test feeds continuum responses).
+Output: :class:`Identification` with the identified values, every inverse analysis and its
+residual, the statistics, and the curves the report plots.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from qfwall.identify import continuum as C
+from qfwall.identify.energy import (
+    B0_from_energies,
+    G_F_from_energy,
+    Specimen,
+    eps0_from_energy,
+    peak_energies,
+)
+from qfwall.identify.inverse import (
+    Inverse,
+    fit_alpha0,
+    fit_alpha0_driver,
+    fit_elastic,
+    solve_scalar,
+    theta_of_ratio,
+)
+from qfwall.identify.statistics import correlation, fit_law, summarize
+from qfwall.material import MaterialParams
+
+
+@dataclass
+class TensionRun:
+    """One lattice tension realization: nominal ``strain``/``stress`` and the energies
+    (J) per step; optional central-zone gauge strains for the elastic inverse analysis."""
+
+    strain: np.ndarray
+    stress: np.ndarray
+    E_tot: np.ndarray
+    E_F: np.ndarray
+    E_mu: np.ndarray
+    E_E: np.ndarray
+    gauge_axial: np.ndarray | None = None
+    gauge_lateral: np.ndarray | None = None
+    E: float = float("nan")
+    nu: float = float("nan")
+
+
+@dataclass
+class CycleRun:
+    """A lattice load-unload-reload through the axial strain ``turning`` points (mean over
+    realizations): per step ``strain``, ``stress``, ``closed`` (closed-crack proportion =
+    contacts / broken beams, §4.5.2) and ``E_mu`` (J)."""
+
+    turning: list
+    strain: np.ndarray
+    stress: np.ndarray
+    closed: np.ndarray
+    E_mu: np.ndarray
+
+    def eps_f_max(self, E: float) -> float:
+        """Crack strain ``eps - sigma/E`` where unloading starts."""
+        i = self.first_turn()
+        return float(self.strain[i] - self.stress[i] / E)
+
+    def first_turn(self) -> int:
+        return int(np.argmin(np.abs(self.strain - self.turning[0])))
+
+    def unloading(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(x, closed)`` on the unloading branch, ``x = eps / eps_u`` (see
+        :func:`qfwall.identify.continuum.unloading_closure`)."""
+        i = self.first_turn()
+        j = i + int(np.argmin(np.abs(self.strain[i:] - self.turning[1])))
+        return self.strain[i:j + 1] / self.strain[i], self.closed[i:j + 1]
+
+
+@dataclass
+class PeakRun:
+    """Peak stress (Pa, positive) of a lattice simple-shear or compression test, with its
+    mean curve (``x`` strain, ``y`` stress)."""
+
+    peak: float
+    x: np.ndarray | None = None
+    y: np.ndarray | None = None
+
+
+@dataclass
+class LatticeData:
+    specimen: Specimen
+    tension: list[TensionRun]
+    cycles: list[CycleRun] = field(default_factory=list)
+    shear: PeakRun | None = None
+    compression: PeakRun | None = None
+    meta: dict = field(default_factory=dict)
+
+
+@dataclass
+class ChainOptions:
+    formulation: str = "consolidation"
+    h_c: float = 0.1
+    E_E0_rule: str = "peak_stress"
+    B0_law: str = "weibull"
+    alpha0_level: float = 2e-4
+    closure_in_tension: bool = False
+    mu0_grid: tuple = tuple(np.round(np.linspace(0.02, 1.0, 50), 4))
+    mu0_pick: str = "largest"
+    mu0_shear_ratio: float = 0.0
+    k0_grid: tuple | None = None
+    k0_closure: bool = False
+    tension_steps: int = 3000
+    steps_per_unit: float = 1e6
+    crack_passes: int = 2
+    shear_gamma_max: float = 3e-3
+    compression_strain_min: float = -6e-3
+
+
+K0_GRIDS = {"consolidation": tuple(np.round(np.linspace(0.0, 12.0, 25), 3)),
+            "dissipation": tuple(np.round(np.linspace(0.0, 0.5, 26), 3))}
+
+
+@dataclass
+class Identification:
+    values: dict
+    inverses: dict
+    stats: dict
+    fits: dict
+    per_realization: dict
+    curves: dict
+    options: ChainOptions
+
+    def params(self, **changes) -> MaterialParams:
+        v = self.values
+        m = dict(E=v["E"], nu=v["nu"], eps0=v["eps0"], B0=v["B0"], k0=v["k0"],
+                 formulation=v["formulation"], alpha0=v["alpha0"], mu0=v["mu0"],
+                 closure=True, friction=True)
+        m.update(changes)
+        return MaterialParams.from_mapping(m)
+
+
+def mean_curve(runs: list[TensionRun], key: str, grid: np.ndarray) -> np.ndarray:
+    """Mean over realizations of ``key`` interpolated on the strain ``grid``."""
+    return np.mean([np.interp(grid, r.strain, getattr(r, key)) for r in runs], axis=0)
+
+
+def _elastic(data: LatticeData) -> Inverse:
+    runs = data.tension
+    r0 = runs[0]
+    if r0.gauge_axial is not None and r0.gauge_lateral is not None:
+        grid = np.asarray(r0.strain)
+        ax = mean_curve(runs, "gauge_axial", grid)
+        la = mean_curve(runs, "gauge_lateral", grid)
+        s = mean_curve(runs, "stress", grid)
+        return fit_elastic(ax, s, la)
+    nu = float(np.nanmean([r.nu for r in runs]))
+    if not np.isfinite(nu):
+        raise ValueError("lattice tension runs carry neither gauge strains nor nu")
+    grid = np.asarray(r0.strain)
+    return fit_elastic(grid, mean_curve(runs, "stress", grid), nu_measured=nu)
+
+
+def identify_damage(data: LatticeData, E: float, opt: ChainOptions) -> dict:
+    """eps0, B0, G_F per realization (eq. 5.4, 5.6), statistics (table 5.1), law fits."""
+    sp = data.specimen
+    E_E0, E_F0 = [], []
+    for r in data.tension:
+        a, b, _ = peak_energies(r.stress, r.E_E, r.E_F, opt.E_E0_rule)
+        E_E0.append(a)
+        E_F0.append(b)
+    E_E0, E_F0 = np.array(E_E0), np.array(E_F0)
+    eps0 = eps0_from_energy(E_E0, E, sp.V_d)
+    B0 = B0_from_energies(E_E0, E_F0, sp, opt.h_c)
+    G_F = G_F_from_energy(E_F0, sp)
+    per = {"E_E0": E_E0, "E_F0": E_F0, "eps0": eps0, "B0": B0, "G_F": G_F}
+    stats = summarize(per)
+    cov, rho = correlation(E_E0, E_F0)
+    stats["correlation"] = {"cov_E_E0_E_F0": cov, "rho_E_E0_E_F0": rho}
+    stats["B0_of_means"] = float(B0_from_energies(E_E0.mean(), E_F0.mean(), sp, opt.h_c)[0])
+    stats["eps0_of_mean"] = float(eps0_from_energy(E_E0.mean(), E, sp.V_d))
+    fits = {}
+    if len(E_E0) >= 3:
+        for name, laws in (("eps0", ("normal",)), ("E_E0", ("normal",)),
+                           ("B0", ("weibull", "lognormal")), ("E_F0", ("weibull", "lognormal"))):
+            for law in laws:
+                try:
+                    fits[f"{name}:{law}"] = fit_law(per[name], law)
+                except ValueError:
+                    pass
+    return {"per": per, "stats": stats, "fits": fits}
+
+
+def identify(data: LatticeData, opt: ChainOptions | None = None, log=print) -> Identification:
+    """Run steps 1-7 of the identification spec on ``data``."""
+    opt = opt or ChainOptions()
+    if not data.tension:
+        raise ValueError("identify: no lattice tension realization")
+    sp = data.specimen
+    inv: dict[str, Inverse] = {}
+    curves: dict = {}
+    # 1. elasticity
+    inv["elastic"] = _elastic(data)
+    E, nu = inv["elastic"].value, inv["elastic"].extra["nu"]
+    log(f"elastic: E = {E:.4g} Pa, nu = {nu:.4f} (residual {inv['elastic'].residual:.2e})")
+    # 2-4. damage by energy equivalence, statistics
+    dmg = identify_damage(data, E, opt)
+    st = dmg["stats"]
+    eps0, B0 = st["eps0"]["mean"], st["B0"]["mean"]
+    log(f"damage: eps0 = {eps0:.4g} (cv {st['eps0']['cv']:.3f}), B0 = {B0:.4g} m3/J at "
+        f"h_c = {opt.h_c} m (cv {st['B0']['cv']:.3f}), G_F = {st['G_F']['mean']:.4g} J/m2")
+    values = dict(E=E, nu=nu, eps0=eps0, B0=B0, G_F=st["G_F"]["mean"], h_c=opt.h_c,
+                  formulation=opt.formulation, k0=0.0, alpha0=6.5, mu0=0.0)
+    base = MaterialParams.from_mapping(dict(E=E, nu=nu, eps0=eps0, B0=B0, k0=0.0,
+                                            formulation=opt.formulation, alpha0=6.5, mu0=0.0,
+                                            closure=False, friction=False))
+    # fig. 5.3: lattice mean vs continuum tension (h_c = h_d: same volume)
+    strain_max = float(min(r.strain[-1] for r in data.tension))
+    grid = np.linspace(0.0, strain_max, 301)
+    B0_d = float(np.mean(B0_from_energies(dmg["per"]["E_E0"], dmg["per"]["E_F0"], sp, sp.h_d)))
+    base = C.with_params(base, B0=B0_d)  # one element of the specimen's size (§5.2)
+    cont = C.tension(C.with_params(base, closure=opt.closure_in_tension),
+                     sp, strain_max, opt.tension_steps)
+    curves["tension"] = {"strain": grid, "lattice": mean_curve(data.tension, "stress", grid),
+                         "continuum_strain": cont["strain"], "continuum": cont["stress"],
+                         "lattice_E_E": mean_curve(data.tension, "E_E", grid),
+                         "lattice_E_F": mean_curve(data.tension, "E_F", grid),
+                         "continuum_E_E": cont["E_E"], "continuum_E_F": cont["E_F"],
+                         "B0_specimen": B0_d}
+    a, b = np.trapezoid(curves["tension"]["lattice"], grid), np.trapezoid(cont["stress"],
+                                                                          cont["strain"])
+    inv["tension_energy"] = Inverse("tension_energy", float(b), abs(b - a) / a,
+                                    "|W_continuum - W_lattice| / W_lattice, work to the end "
+                                    "of the tension test (energy equivalence check)")
+    # 5-6. alpha0 and mu0 on the cycle closest to the reference level
+    if data.cycles:
+        _cracks(data, base, E, values, opt, inv, curves, log)
+    # 7. k0
+    values["k0"] = _identify_k0(data, base, values, opt, inv, curves, log)
+    return Identification(values, inv, st, dmg["fits"], dmg["per"], curves, opt)
+
+
+def _identify_k0(data, base, values, opt, inv, curves, log) -> float:
+    if opt.formulation == "mazars":
+        return 0.0
+    grid = np.asarray(opt.k0_grid or K0_GRIDS[opt.formulation])
+    p = C.with_params(base, alpha0=values["alpha0"], mu0=values["mu0"], closure=opt.k0_closure,
+                      friction=opt.k0_closure)
+
+    def shear(k0):
+        return C.simple_shear_peak(C.with_params(p, k0=k0), opt.shear_gamma_max)[0]
+
+    def comp(k0):
+        return C.compression_peak(C.with_params(p, k0=k0), opt.compression_strain_min)[0]
+
+    f, run, name = (shear, data.shear, "shear") if opt.formulation == "consolidation" else \
+        (comp, data.compression, "compression")
+    if run is None:
+        log(f"k0: no lattice {name} test; k0 = 0")
+        return 0.0
+    r = solve_scalar("k0", f, run.peak, grid, "smallest")
+    r.extra["test"] = name
+    inv["k0"] = r
+    curves["k0"] = {"test": name, "grid": grid, "peaks": r.response, "target": run.peak}
+    other = data.compression if name == "shear" else data.shear
+    if other is not None:
+        g = comp if name == "shear" else shear
+        curves["k0"]["other"] = {"test": "compression" if name == "shear" else "shear",
+                                 "peaks": np.array([g(k) for k in grid]), "target": other.peak}
+    log(f"k0 = {r.value:.4g} from the {name} peak {run.peak:.4g} Pa (residual "
+        f"{r.residual:.3g}, bracketed {r.bracketed})")
+    return r.value
+
+
+def _cracks(data, base, E, values, opt, inv, curves, log) -> None:
+    """alpha0 (closure along the unloading) then mu0 (friction energy of the cycle), repeated
+    ``opt.crack_passes`` times: friction changes the continuum's lateral strains and thus its
+    closure along the same axial path, so alpha0 is refitted with the mu0 found."""
+    sp = data.specimen
+    levels = np.array([c.eps_f_max(E) for c in data.cycles])
+    ref = int(np.argmin(np.abs(levels - opt.alpha0_level)))
+    cyc = data.cycles[ref]
+    lev = float(levels[ref])
+    x, p = cyc.unloading()
+    direct = fit_alpha0(x, p)
+    target = float(cyc.E_mu[-1])
+    friction, mu0 = False, 0.0
+    for k in range(opt.crack_passes):
+        p_cl = C.with_params(base, closure=True, friction=friction, mu0=mu0)
+        e_c = C.strain_at_crack_strain(p_cl, lev)
+        unload_to = e_c * cyc.turning[1] / cyc.turning[0]
+
+        def theta_along(a: float, p_cl=p_cl, unload_to=unload_to):
+            cl = C.unloading_closure(C.with_params(p_cl, alpha0=a), lev, unload_to,
+                                     opt.steps_per_unit)
+            return cl["ratio"], cl["theta"]
+
+        x0 = values["alpha0"] if k else direct.value
+        inv["alpha0"] = fit_alpha0_driver(x, p, theta_along, x0)
+        inv["alpha0"].extra.update(eps_f_max=lev, direct_sigmoid_fit=direct.value,
+                                   direct_sigmoid_residual=direct.residual,
+                                   friction_in_fit=friction, mu0_in_fit=mu0, pass_=k + 1)
+        values["alpha0"] = alpha0 = inv["alpha0"].value
+        log(f"pass {k + 1}: alpha0 = {alpha0:.4g} at eps_f_max = {lev:.3g} "
+            f"(residual {inv['alpha0'].residual:.3g}; direct sigmoid fit {direct.value:.4g})")
+        if not target > 0:
+            log("mu0: the lattice cycle dissipated no friction energy; mu0 not identified")
+            break
+        p_mu = C.with_params(base, alpha0=alpha0, closure=True, friction=True)
+        e_c = C.strain_at_crack_strain(p_mu, lev)
+        turning = [e_c * t / cyc.turning[0] for t in cyc.turning]
+
+        def f_mu(m: float, p_mu=p_mu, turning=turning) -> float:
+            return C.friction_energy(C.with_params(p_mu, mu0=m), turning, sp,
+                                     opt.mu0_shear_ratio, opt.steps_per_unit)["E_mu_end"]
+
+        inv["mu0"] = solve_scalar("mu0", f_mu, target, np.asarray(opt.mu0_grid), opt.mu0_pick)
+        values["mu0"] = mu0 = inv["mu0"].value
+        friction = True
+        log(f"pass {k + 1}: mu0 = {mu0:.4g} (target E_mu = {target:.4g} J, residual "
+            f"{inv['mu0'].residual:.3g}, bracketed {inv['mu0'].bracketed}, roots "
+            f"{[round(r, 4) for r in inv['mu0'].roots]})")
+        curves["friction"] = {"lattice_strain": cyc.strain, "lattice_E_mu": cyc.E_mu,
+                              "turning": turning, "eps_f_max": lev,
+                              "continuum": C.friction_energy(
+                                  C.with_params(p_mu, mu0=mu0), turning, sp,
+                                  opt.mu0_shear_ratio, opt.steps_per_unit)}
+    # fig. 5.9: validation at every level with the final alpha0, mu0
+    val = []
+    p_fin = C.with_params(base, alpha0=values["alpha0"], mu0=values["mu0"], closure=True,
+                          friction=values["mu0"] > 0)
+    for c, lv in zip(data.cycles, levels, strict=True):
+        xc, pc = c.unloading()
+        e_c = C.strain_at_crack_strain(p_fin, float(lv))
+        cl = C.unloading_closure(p_fin, float(lv), e_c * c.turning[1] / c.turning[0],
+                                 opt.steps_per_unit)
+        th = np.interp(xc, cl["ratio"][::-1], cl["theta"][::-1])
+        val.append({"eps_f_max": float(lv), "x": xc, "closed": pc,
+                    "rms": float(np.sqrt(np.mean((th - pc) ** 2))),
+                    "rms_sigmoid": float(np.sqrt(np.mean((theta_of_ratio(xc, values["alpha0"])
+                                                          - pc) ** 2))),
+                    "continuum_ratio": cl["ratio"], "continuum_theta": cl["theta"]})
+    curves["closure"] = val
