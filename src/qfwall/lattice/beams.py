@@ -1,0 +1,152 @@
+"""Cohesive Euler–Bernoulli beams (thesis §2.3.2.1, eq. 2.1, 2.12–2.14) and the criterion.
+
+Each beam i–j is a standard 2D frame element between the particle centres (3 dofs per
+particle: ux, uy, theta), with ``A_b = h_b t`` and ``I_b = alpha t h_b^3 / 12`` (the
+rectangular reading of the spec, "Cohesion"). Local stiffness (eq. 2.14, standard sign
+convention, theta counter-clockwise), rotated to global axes by ``T`` (eq. 2.13):
+``K_e = T^T K_loc T``.
+
+Failure (§2.3.3, eq. 2.24/2.26): ``P = eps/eps_cr + |theta_i - theta_j|/theta_cr
+(+ nu_c eps/eps_cr)`` with ``eps`` the signed axial strain (elongation positive).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import scipy.sparse as sp
+
+
+@numba.njit(cache=True)
+def local_stiffness(E: float, A: float, I: float, L: float) -> np.ndarray:
+    """6x6 local frame stiffness (eq. 2.14), dofs (u1, v1, th1, u2, v2, th2)."""
+    k = np.zeros((6, 6))
+    a = E * A / L
+    b = 12.0 * E * I / L**3
+    c = 6.0 * E * I / L**2
+    d = 4.0 * E * I / L
+    e = 2.0 * E * I / L
+    k[0, 0] = a
+    k[0, 3] = -a
+    k[3, 0] = -a
+    k[3, 3] = a
+    k[1, 1] = b
+    k[1, 2] = c
+    k[1, 4] = -b
+    k[1, 5] = c
+    k[2, 1] = c
+    k[2, 2] = d
+    k[2, 4] = -c
+    k[2, 5] = e
+    k[4, 1] = -b
+    k[4, 2] = -c
+    k[4, 4] = b
+    k[4, 5] = -c
+    k[5, 1] = c
+    k[5, 2] = e
+    k[5, 4] = -c
+    k[5, 5] = d
+    return k
+
+
+@numba.njit(cache=True)
+def rotation(c: float, s: float) -> np.ndarray:
+    """Transfer matrix T from global to local axes (eq. 2.13), angle beta of the axis."""
+    T = np.zeros((6, 6))
+    for o in (0, 3):
+        T[o, o] = c
+        T[o, o + 1] = s
+        T[o + 1, o] = -s
+        T[o + 1, o + 1] = c
+        T[o + 2, o + 2] = 1.0
+    return T
+
+
+@numba.njit(cache=True)
+def global_stiffness(
+    X: np.ndarray, bi: np.ndarray, bj: np.ndarray, E: float, A: np.ndarray, I: np.ndarray
+) -> np.ndarray:
+    """Element matrices ``T^T K_loc T`` of every beam, shape (nb, 6, 6) (eq. 2.12)."""
+    nb = len(bi)
+    out = np.empty((nb, 6, 6))
+    for b in range(nb):
+        dx = X[bj[b], 0] - X[bi[b], 0]
+        dy = X[bj[b], 1] - X[bi[b], 1]
+        L = np.sqrt(dx * dx + dy * dy)
+        T = rotation(dx / L, dy / L)
+        out[b] = T.T @ local_stiffness(E, A[b], I[b], L) @ T
+    return out
+
+
+@numba.njit(cache=True)
+def criterion(
+    X: np.ndarray,
+    u: np.ndarray,
+    bi: np.ndarray,
+    bj: np.ndarray,
+    eps_cr: np.ndarray,
+    theta_cr: np.ndarray,
+    nu_c: float,
+) -> np.ndarray:
+    """Failure index P of every beam (eq. 2.24, with the optional eq. 2.26 term).
+
+    ``u`` is (n, 3). ``eps`` is the signed axial strain of the beam axis.
+    """
+    nb = len(bi)
+    P = np.empty(nb)
+    for b in range(nb):
+        i = bi[b]
+        j = bj[b]
+        dx = X[j, 0] - X[i, 0]
+        dy = X[j, 1] - X[i, 1]
+        L2 = dx * dx + dy * dy
+        eps = ((u[j, 0] - u[i, 0]) * dx + (u[j, 1] - u[i, 1]) * dy) / L2
+        P[b] = (1.0 + nu_c) * eps / eps_cr[b] + abs(u[i, 2] - u[j, 2]) / theta_cr[b]
+    return P
+
+
+def beam_dofs(bi: np.ndarray, bj: np.ndarray) -> np.ndarray:
+    """Global dof numbers of each beam (nb, 6): 3*i + (0, 1, 2), 3*j + (0, 1, 2)."""
+    d = np.arange(3)
+    return np.hstack((3 * bi[:, None] + d, 3 * bj[:, None] + d))
+
+
+class BeamNetwork:
+    """Beams of one realization with their element matrices, scale and intact flags.
+
+    ``scale`` multiplies the stiffness (k_p for support beams, 1 otherwise, 0 removed);
+    ``breakable`` is False for support beams. :meth:`matrix` assembles the lattice matrix
+    of the intact beams (eq. 2.12) with scipy.sparse.
+    """
+
+    def __init__(self, X, bi, bj, h_b, E, alpha, t):
+        self.X, self.bi, self.bj = X, bi, bj
+        self.A = h_b * t
+        self.I = alpha * t * h_b**3 / 12.0
+        self.E = E
+        self.ke = global_stiffness(X, bi, bj, E, self.A, self.I)
+        self.dofs = beam_dofs(bi, bj)
+        self.rows = np.repeat(self.dofs, 6, axis=1).ravel()
+        self.cols = np.tile(self.dofs, (1, 6)).ravel()
+        self.scale = np.ones(len(bi))
+        self.intact = np.ones(len(bi), bool)
+        self.breakable = np.ones(len(bi), bool)
+        self.ndof = 3 * len(X)
+
+    def weights(self) -> np.ndarray:
+        return np.where(self.intact, self.scale, 0.0)
+
+    def matrix(self) -> sp.csr_matrix:
+        w = self.weights()
+        data = (self.ke * w[:, None, None]).ravel()
+        return sp.csr_matrix((data, (self.rows, self.cols)), shape=(self.ndof, self.ndof))
+
+    def element_forces(self, u: np.ndarray, which: np.ndarray) -> np.ndarray:
+        """Global end forces of beams ``which`` (k, 6) for displacements ``u`` (ndof,)."""
+        return np.einsum("bij,bj->bi", self.ke[which], u[self.dofs[which]])
+
+    def energy(self, u: np.ndarray) -> float:
+        """Elastic energy ½ uᵀ K u of the intact beams."""
+        w = self.weights()
+        ue = u[self.dofs]
+        return 0.5 * float(np.einsum("b,bi,bij,bj->", w, ue, self.ke, ue))

@@ -1,0 +1,377 @@
+"""Frictional contact between unbonded particles (thesis §2.3.2.2, eq. 2.2–2.7, 2.16–2.19).
+
+Broad phase: a grid of cell ``2 l_p`` over the current centres, bounding-circle test.
+Narrow phase: intersection of the two convex particle polygons. The spec names the
+O(n+m) algorithm of O'Rourke et al. (1982); here the Sutherland–Hodgman clip of one convex
+polygon by the other is used instead (O(n m), n, m ~ 6): for such small polygons it is
+as fast and has no degenerate-case logic to get wrong. From the intersection polygon:
+area ``S_r``, width ``L_c`` (longest segment = diameter of the convex polygon, between two
+vertices), normal ``n`` perpendicular to it (oriented from i to j), tangent
+``t = (-n_y, n_x)``, application point ``C`` = centroid.
+
+Forces (on particle i; opposite on j): normal ``-F_n n`` with ``F_n = E S_r / l_c``,
+``1/l_c = (1/D_i + 1/D_j)/2`` (eq. 2.2–2.3); tangential ``-F_t t`` with
+``F_t = E I_c / l_c^3 (u_t - du_s)``, ``I_c = L_c^3/12``, ``|F_t| <= mu F_n``, where
+``u_t`` is the relative tangential displacement of the contact point accumulated since
+the contact began and ``du_s`` the slip (eq. 2.4–2.7); moments from the lever arms
+``C - x_i``, ``C - x_j``. No sums of Python objects: all loops are Numba.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import scipy.sparse as sp
+
+
+_BUF = 40  # vertex buffer of the clipped polygon (<= n + m vertices)
+
+
+@numba.njit(cache=True)
+def broad_phase(Xc: np.ndarray, radius: np.ndarray, active: np.ndarray, cell: float):
+    """Candidate pairs (i < j) whose bounding circles overlap, via a uniform grid."""
+    n = len(Xc)
+    xmin = np.inf
+    ymin = np.inf
+    xmax = -np.inf
+    ymax = -np.inf
+    for i in range(n):
+        if active[i]:
+            xmin = min(xmin, Xc[i, 0])
+            ymin = min(ymin, Xc[i, 1])
+            xmax = max(xmax, Xc[i, 0])
+            ymax = max(ymax, Xc[i, 1])
+    # a diverging iterate may spread the particles far apart: keep the grid <= 4n cells
+    while ((xmax - xmin) / cell + 1) * ((ymax - ymin) / cell + 1) > 4.0 * n + 16:
+        cell *= 2.0
+    nxc = int((xmax - xmin) / cell) + 1
+    nyc = int((ymax - ymin) / cell) + 1
+    ci = np.empty(n, np.int64)
+    count = np.zeros(nxc * nyc + 1, np.int64)
+    for i in range(n):
+        if active[i]:
+            cx = int((Xc[i, 0] - xmin) / cell)
+            cy = int((Xc[i, 1] - ymin) / cell)
+            ci[i] = cy * nxc + cx
+            count[ci[i] + 1] += 1
+        else:
+            ci[i] = -1
+    start = np.cumsum(count)
+    fill = start[:-1].copy()
+    order = np.empty(start[-1], np.int64)
+    for i in range(n):
+        if ci[i] >= 0:
+            order[fill[ci[i]]] = i
+            fill[ci[i]] += 1
+    cap = 8 * n + 16
+    pi = np.empty(cap, np.int64)
+    pj = np.empty(cap, np.int64)
+    m = 0
+    for i in range(n):
+        if ci[i] < 0:
+            continue
+        cx = ci[i] % nxc
+        cy = ci[i] // nxc
+        for gy in range(max(cy - 1, 0), min(cy + 2, nyc)):
+            for gx in range(max(cx - 1, 0), min(cx + 2, nxc)):
+                c = gy * nxc + gx
+                for q in range(start[c], start[c + 1]):
+                    j = order[q]
+                    if j <= i:
+                        continue
+                    dx = Xc[j, 0] - Xc[i, 0]
+                    dy = Xc[j, 1] - Xc[i, 1]
+                    r = radius[i] + radius[j]
+                    if dx * dx + dy * dy < r * r:
+                        if m == cap:
+                            cap *= 2
+                            pi2 = np.empty(cap, np.int64)
+                            pj2 = np.empty(cap, np.int64)
+                            pi2[:m] = pi[:m]
+                            pj2[:m] = pj[:m]
+                            pi = pi2
+                            pj = pj2
+                        pi[m] = i
+                        pj[m] = j
+                        m += 1
+    return pi[:m], pj[:m]
+
+
+@numba.njit(cache=True)
+def _placed(X, u, verts, nverts, i, out):
+    c = np.cos(u[i, 2])
+    s = np.sin(u[i, 2])
+    for k in range(nverts[i]):
+        vx = verts[i, k, 0]
+        vy = verts[i, k, 1]
+        out[k, 0] = X[i, 0] + u[i, 0] + c * vx - s * vy
+        out[k, 1] = X[i, 1] + u[i, 1] + s * vx + c * vy
+    return nverts[i]
+
+
+@numba.njit(cache=True)
+def clip_convex(P: np.ndarray, nP: int, Q: np.ndarray, nQ: int, out: np.ndarray) -> int:
+    """Sutherland–Hodgman: ``P ∩ Q`` for convex CCW polygons; returns the vertex count."""
+    buf = np.empty((_BUF, 2))
+    n = nP
+    for k in range(n):
+        out[k, 0] = P[k, 0]
+        out[k, 1] = P[k, 1]
+    for e in range(nQ):
+        if n == 0:
+            return 0
+        ax = Q[e, 0]
+        ay = Q[e, 1]
+        bx = Q[(e + 1) % nQ, 0]
+        by = Q[(e + 1) % nQ, 1]
+        ex = bx - ax
+        ey = by - ay
+        for k in range(n):
+            buf[k, 0] = out[k, 0]
+            buf[k, 1] = out[k, 1]
+        m = 0
+        for k in range(n):
+            px = buf[k, 0]
+            py = buf[k, 1]
+            qx = buf[(k + 1) % n, 0]
+            qy = buf[(k + 1) % n, 1]
+            sp_ = ex * (py - ay) - ey * (px - ax)  # >= 0: inside (left of edge)
+            sq = ex * (qy - ay) - ey * (qx - ax)
+            if sp_ >= 0.0:
+                out[m, 0] = px
+                out[m, 1] = py
+                m += 1
+            if (sp_ >= 0.0) != (sq >= 0.0):
+                tt = sp_ / (sp_ - sq)
+                out[m, 0] = px + tt * (qx - px)
+                out[m, 1] = py + tt * (qy - py)
+                m += 1
+            if m >= _BUF - 2:
+                break
+        n = m
+    return n
+
+
+@numba.njit(cache=True)
+def narrow_phase(X, u, verts, nverts, pi, pj, area_tol):
+    """Intersection properties of candidate pairs; keeps those with ``S_r > area_tol``.
+
+    Returns (keep index, S_r, L_c, n (k,2), C (k,2)).
+    """
+    m = len(pi)
+    keep = np.empty(m, np.int64)
+    S = np.empty(m)
+    Lc = np.empty(m)
+    nrm = np.empty((m, 2))
+    C = np.empty((m, 2))
+    P = np.empty((_BUF, 2))
+    Q = np.empty((_BUF, 2))
+    R = np.empty((_BUF, 2))
+    k = 0
+    for q in range(m):
+        i = pi[q]
+        j = pj[q]
+        nP = _placed(X, u, verts, nverts, i, P)
+        nQ = _placed(X, u, verts, nverts, j, Q)
+        nr = clip_convex(P, nP, Q, nQ, R)
+        if nr < 3:
+            continue
+        a = 0.0
+        cx = 0.0
+        cy = 0.0
+        for v in range(nr):
+            w = (v + 1) % nr
+            cr = R[v, 0] * R[w, 1] - R[w, 0] * R[v, 1]
+            a += cr
+            cx += (R[v, 0] + R[w, 0]) * cr
+            cy += (R[v, 1] + R[w, 1]) * cr
+        a *= 0.5
+        if a <= area_tol:
+            continue
+        cx /= 6.0 * a
+        cy /= 6.0 * a
+        best = -1.0
+        dx = 0.0
+        dy = 0.0
+        for v in range(nr):
+            for w in range(v + 1, nr):
+                ddx = R[w, 0] - R[v, 0]
+                ddy = R[w, 1] - R[v, 1]
+                d2 = ddx * ddx + ddy * ddy
+                if d2 > best:
+                    best = d2
+                    dx = ddx
+                    dy = ddy
+        L = np.sqrt(best)
+        nx_ = -dy / L
+        ny_ = dx / L
+        xi = X[i, 0] + u[i, 0]
+        yi = X[i, 1] + u[i, 1]
+        xj = X[j, 0] + u[j, 0]
+        yj = X[j, 1] + u[j, 1]
+        if (xj - xi) * nx_ + (yj - yi) * ny_ < 0.0:
+            nx_ = -nx_
+            ny_ = -ny_
+        keep[k] = q
+        S[k] = a
+        Lc[k] = L
+        nrm[k, 0] = nx_
+        nrm[k, 1] = ny_
+        C[k, 0] = cx
+        C[k, 1] = cy
+        k += 1
+    return keep[:k], S[:k], Lc[:k], nrm[:k], C[:k]
+
+
+@numba.njit(cache=True)
+def contact_forces(X, u, du, ci, cj, S, Lc, nrm, C, lc, ut0, dus0, E, mu, ndof):
+    """Contact force vector (global dofs) and trial history of each contact.
+
+    ``du`` (n, 3) is the displacement increment since the last committed step; ``ut0``,
+    ``dus0`` the committed accumulated tangential displacement and slip of each contact
+    (0 for a new contact). Returns (f (ndof,), F_n, F_t, ut, dus).
+    """
+    m = len(ci)
+    f = np.zeros(ndof)
+    Fn = np.empty(m)
+    Ft = np.empty(m)
+    ut = np.empty(m)
+    dus = np.empty(m)
+    for q in range(m):
+        i = ci[q]
+        j = cj[q]
+        nx_ = nrm[q, 0]
+        ny_ = nrm[q, 1]
+        tx = -ny_
+        ty = nx_
+        rix = C[q, 0] - (X[i, 0] + u[i, 0])
+        riy = C[q, 1] - (X[i, 1] + u[i, 1])
+        rjx = C[q, 0] - (X[j, 0] + u[j, 0])
+        rjy = C[q, 1] - (X[j, 1] + u[j, 1])
+        # increment of the contact point of each particle: du + dtheta z x r
+        dix = du[i, 0] - du[i, 2] * riy
+        diy = du[i, 1] + du[i, 2] * rix
+        djx = du[j, 0] - du[j, 2] * rjy
+        djy = du[j, 1] + du[j, 2] * rjx
+        ut[q] = ut0[q] + (dix - djx) * tx + (diy - djy) * ty
+        Fn[q] = E * S[q] / lc[q]
+        kt = E * Lc[q] ** 3 / 12.0 / lc[q] ** 3
+        trial = kt * (ut[q] - dus0[q])
+        lim = mu * Fn[q]
+        if abs(trial) > lim:
+            Ft[q] = lim if trial > 0 else -lim
+            dus[q] = ut[q] - Ft[q] / kt
+        else:
+            Ft[q] = trial
+            dus[q] = dus0[q]
+        fx = -Fn[q] * nx_ - Ft[q] * tx
+        fy = -Fn[q] * ny_ - Ft[q] * ty
+        f[3 * i] += fx
+        f[3 * i + 1] += fy
+        f[3 * i + 2] += rix * fy - riy * fx
+        f[3 * j] -= fx
+        f[3 * j + 1] -= fy
+        f[3 * j + 2] += -(rjx * fy - rjy * fx)
+    return f, Fn, Ft, ut, dus
+
+
+@numba.njit(cache=True)
+def predictor_matrices(nrm, Lc, lc, C, xi, xj, E):
+    """Linearised contact/friction stiffness of each contact, global dofs (eq. 2.15–2.19).
+
+    Normal ``k_n = E L_c / l_c`` (eq. 2.16) and tangential ``k_t = E I_c / l_c^3``
+    (eq. 2.17) springs act at the contact point ``C``, rigidly attached to both centres:
+    ``K = k_n b_n b_n^T + k_t b_t b_t^T`` with ``b = (d, r_i x d, -d, -r_j x d)``, plus the
+    rotational term ``E I_c / l_c [[4, -2], [-2, 4]]`` of eq. 2.18. Eq. 2.19 writes the
+    same springs at the centres, without the lever arms ``r = C - x``: that omission made
+    the predictor–corrector diverge as soon as the moment of the contact force mattered
+    (measured on a 20 x 20 tension test), so the lever arms are kept here.
+    """
+    m = len(Lc)
+    out = np.zeros((m, 6, 6))
+    b = np.empty(6)
+    for q in range(m):
+        kn = E * Lc[q] / lc[q]
+        Ic = Lc[q] ** 3 / 12.0
+        kt = E * Ic / lc[q] ** 3
+        kr = E * Ic / lc[q]
+        rix = C[q, 0] - xi[q, 0]
+        riy = C[q, 1] - xi[q, 1]
+        rjx = C[q, 0] - xj[q, 0]
+        rjy = C[q, 1] - xj[q, 1]
+        for dirn in range(2):
+            if dirn == 0:
+                dx = nrm[q, 0]
+                dy = nrm[q, 1]
+                k = kn
+            else:
+                dx = -nrm[q, 1]
+                dy = nrm[q, 0]
+                k = kt
+            b[0] = dx
+            b[1] = dy
+            b[2] = rix * dy - riy * dx
+            b[3] = -dx
+            b[4] = -dy
+            b[5] = -(rjx * dy - rjy * dx)
+            for a in range(6):
+                for c in range(6):
+                    out[q, a, c] += k * b[a] * b[c]
+        out[q, 2, 2] += 4 * kr
+        out[q, 5, 5] += 4 * kr
+        out[q, 2, 5] -= 2 * kr
+        out[q, 5, 2] -= 2 * kr
+    return out
+
+
+class ContactSet:
+    """The active contacts found at one configuration (arrays over contacts)."""
+
+    def __init__(self, ci, cj, S, Lc, nrm, C, lc):
+        self.ci, self.cj, self.S, self.Lc, self.nrm, self.C, self.lc = ci, cj, S, Lc, nrm, C, lc
+
+    def __len__(self) -> int:
+        return len(self.ci)
+
+    def keys(self, n: int) -> np.ndarray:
+        return self.ci * n + self.cj
+
+    def matrix(self, E: float, ndof: int, x: np.ndarray) -> sp.csr_matrix:
+        """Predictor stiffness of the contacts (eq. 2.15, second sum); ``x`` current centres."""
+        ke = predictor_matrices(self.nrm, self.Lc, self.lc, self.C, x[self.ci], x[self.cj], E)
+        d = np.arange(3)
+        dofs = np.hstack((3 * self.ci[:, None] + d, 3 * self.cj[:, None] + d))
+        rows = np.repeat(dofs, 6, axis=1).ravel()
+        cols = np.tile(dofs, (1, 6)).ravel()
+        return sp.csr_matrix((ke.ravel(), (rows, cols)), shape=(ndof, ndof))
+
+
+class ContactDetector:
+    """Broad + narrow phase for one lattice, excluding pairs linked by an intact beam."""
+
+    def __init__(self, lattice, area_tol_rel: float = 1e-10):
+        self.X = lattice.centres
+        self.verts = lattice.verts
+        self.nverts = lattice.nverts
+        self.radius = lattice.radius
+        self.D = lattice.diameter
+        self.n = lattice.n
+        self.cell = 2.0 * lattice.l_p
+        self.area_tol = area_tol_rel * lattice.l_p**2
+
+    def detect(self, u: np.ndarray, active: np.ndarray, bonded_keys: np.ndarray) -> ContactSet:
+        """Contacts at displacements ``u`` (n, 3); ``bonded_keys`` sorted ``i*n+j`` of intact beams."""
+        Xc = self.X + u[:, :2]
+        pi, pj = broad_phase(Xc, self.radius, active, self.cell)
+        if len(pi) and len(bonded_keys):
+            keys = pi * self.n + pj
+            pos = np.searchsorted(bonded_keys, keys)
+            pos = np.minimum(pos, len(bonded_keys) - 1)
+            free = bonded_keys[pos] != keys
+            pi, pj = pi[free], pj[free]
+        keep, S, Lc, nrm, C = narrow_phase(
+            self.X, u, self.verts, self.nverts, pi, pj, self.area_tol
+        )
+        ci, cj = pi[keep], pj[keep]
+        lc = 2.0 / (1.0 / self.D[ci] + 1.0 / self.D[cj])
+        return ContactSet(ci, cj, S, Lc, nrm, C, lc)
