@@ -43,9 +43,10 @@ def bench_elements(n: int, repeat: int) -> None:
                 t.append(time.perf_counter() - t0)
             best = min(t)
             nfib = bars.sec.A.size * bars.ngp
+            plastic = bool((bars.p_t > 0).all())
             print(f"{element:16s} {'F+K' if want_K else 'F  '}: {n / best:12.4g} elements/s "
                   f"({best / n * 1e6:.3f} us/element, {nfib} fibre points, "
-                  f"{bars.p.size / best:.3g} fibre updates/s; plastic: {bool((bars.p_t > 0).all())})")
+                  f"{bars.p.size / best:.3g} fibre updates/s; plastic: {plastic})")
 
 
 def bench_assemble(nx: int, repeat: int) -> None:
@@ -60,15 +61,20 @@ def bench_assemble(nx: int, repeat: int) -> None:
     msh = dolfinx.mesh.create_box(comm, [[0, 0, 0], [nx * 0.1, 1.0, 0.2]], [nx, 10, 2],
                                   dolfinx.mesh.CellType.hexahedron)
     msh.topology.create_entities(1)
-    grid = dolfinx.mesh.locate_entities(msh, 1, lambda x: np.isclose(x[2], 0.1))
+    grid = dolfinx.mesh.locate_entities(msh, 1, lambda x: np.isclose(x[2], 0.1))  # bar grid
     V = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (3,)))
-    cp = RebarCoupling(msh, [(BarFamily("grid", 0.012), grid)])
-    pb = BlockProblem(V, cp)
+    first = {}
+    for pre in (False, True):
+        cp = RebarCoupling(msh, [(BarFamily("grid", 0.012), grid)])
+        t0 = time.perf_counter()
+        pb = BlockProblem(V, cp, E_c=1e9, preallocate=pre)
+        t1 = time.perf_counter()
+        pb.jacobian()
+        first[pre] = (t1 - t0, time.perf_counter() - t1)
     n = comm.allreduce(sum(b.n for b in cp.bars), op=MPI.SUM)
     rng = np.random.default_rng(1)
     for f in pb.fields:
         f.x.array[:] = 1e-4 * rng.normal(size=f.x.array.size)
-    pb.jacobian()  # first assembly allocates the u-theta blocks
     tj, tr, tk = [], [], []
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -88,6 +94,11 @@ def bench_assemble(nx: int, repeat: int) -> None:
         tk.append(time.perf_counter() - t0)
     tj, tr, tk = (comm.allreduce(min(t), op=MPI.MAX) for t in (tj, tr, tk))
     if comm.rank == 0:
+        ndofs = sum(S.dofmap.index_map.size_global * 3 for S in pb.spaces)
+        for pre, (ts, tj1) in first.items():
+            print(f"setup + first Jacobian ({ndofs} dofs, elastic hex concrete + beams), "
+                  f"{'preallocate_with' if pre else 'mallocs at 1st assembly'}: setup "
+                  f"{ts:.2f} s, first Jacobian {tj1:.2f} s")
         print(f"embedded grid, {n} beam elements on {comm.size} rank(s): matrix assembly "
               f"{tj * 1e3:.2f} ms ({n / tj:.4g} elements/s), residual {tr * 1e3:.2f} ms "
               f"({n / tr:.4g} elements/s); element routine alone {tk * 1e3:.2f} ms")

@@ -34,7 +34,7 @@ class BlockProblem:
     """Concrete (optional linear-elastic, isotropic E_c, nu_c) + one coupling."""
 
     def __init__(self, V: dolfinx.fem.FunctionSpace, coupling, E_c: float = 0.0,
-                 nu_c: float = 0.2):
+                 nu_c: float = 0.2, preallocate: bool = True):
         self.V = V
         self.coupling = coupling
         self.spaces = [V, *coupling.spaces(V)]
@@ -73,6 +73,13 @@ class BlockProblem:
         self.b = dolfinx.fem.petsc.create_vector_block(self.L)
         self.x = self.b.duplicate()
         self.layout = BlockLayout(self.spaces, self.A)
+        if preallocate:  # union pattern forms + beam blocks (else: mallocs at 1st assembly)
+            from qfwall.rebar.sparsity import preallocate_with
+
+            dolfinx.fem.petsc.assemble_matrix_block(self.A, self.a, bcs=[])
+            self.A.assemble()
+            self.A = preallocate_with(self.A, coupling.matrix_blocks(self.layout))
+            self.layout = BlockLayout(self.spaces, self.A)
         self.bc_dofs: list[tuple[int, np.ndarray]] = []  # (field, unrolled local dofs)
         for bc in coupling.bcs(self.spaces[1:]):
             W = getattr(bc.function_space, "_cpp_object", bc.function_space)

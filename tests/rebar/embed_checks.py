@@ -120,7 +120,8 @@ def check_line_cyclic_plastic() -> None:
         assert np.allclose(vals, eps_ref[-1] - sig[-1] / ST.E, rtol=1e-9), vals
 
 
-def _box_problem(E_c: float, families) -> tuple[BlockProblem, RebarCoupling]:
+def _box_problem(E_c: float, families, preallocate: bool = True
+                 ) -> tuple[BlockProblem, RebarCoupling]:
     msh = dolfinx.mesh.create_box(COMM, [[0.0, -0.1, -0.1], [1.0, 0.1, 0.1]], [10, 2, 2],
                                   dolfinx.mesh.CellType.hexahedron)
     msh.topology.create_entities(1)
@@ -134,7 +135,7 @@ def _box_problem(E_c: float, families) -> tuple[BlockProblem, RebarCoupling]:
     tags = dolfinx.mesh.meshtags(msh, 1, ent[order].astype(np.int32), val[order])
     V = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (3,)))
     cp = RebarCoupling.from_tags(msh, tags, families)
-    pb = BlockProblem(V, cp, E_c=E_c)
+    pb = BlockProblem(V, cp, E_c=E_c, preallocate=preallocate)
     fdofs = dolfinx.fem.locate_dofs_geometrical(V, lambda x: np.isclose(x[0], 0.0))
     pb.clamp_dofs(0, (3 * fdofs[:, None] + np.arange(3)).ravel())
     if cp.has_rotations:
@@ -173,8 +174,31 @@ def check_box_anchor_rotations() -> None:
     assert umax < 1e-12 * th[0]
 
 
+def check_preallocation_complete() -> None:
+    """preallocate_with: the union pattern holds every coupling entry (a strict matrix
+    accepts the first assembly) and gives the same Jacobian as PETSc's mallocs."""
+    from petsc4py import PETSc
+
+    fam = [(BarFamily("x", D, ST, "timoshenko"), [1]), (BarFamily("z", D, ST, "truss"), [2])]
+    pb, cp = _box_problem(1e9, fam)
+    rng = np.random.default_rng(COMM.rank)
+    for f in pb.fields:
+        f.x.array[:] = 1e-4 * rng.normal(size=f.x.array.size)
+        f.x.scatter_forward()
+    pb.A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+    A1 = pb.jacobian().copy()
+    pb2, _ = _box_problem(1e9, fam, preallocate=False)  # forms' pattern; mallocs for beams
+    for f, g in zip(pb2.fields, pb.fields, strict=True):
+        f.x.array[:] = g.x.array
+    A2 = pb2.jacobian()
+    assert A2.getInfo()["nz_used"] == A1.getInfo()["nz_used"]
+    A2.axpy(-1.0, A1, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+    assert A2.norm() <= 1e-12 * A1.norm(), A2.norm()
+
+
 CHECKS = {f.__name__: f for f in (check_line_cantilever, check_line_cyclic_plastic,
-                                  check_box_embedded_cantilever, check_box_anchor_rotations)}
+                                  check_box_embedded_cantilever, check_box_anchor_rotations,
+                                  check_preallocation_complete)}
 
 if __name__ == "__main__":
     names = sys.argv[1:] or list(CHECKS)

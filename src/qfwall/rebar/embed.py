@@ -204,6 +204,16 @@ class RebarCoupling(Coupling):
                 b.setValues(g, ((kt * tw)[:, None] * t).ravel(),
                             addv=PETSc.InsertMode.ADD_VALUES)
 
+    def matrix_blocks(self, layout: BlockLayout) -> list[np.ndarray]:
+        """Dense element blocks (matrix local indices, (n, ndofs) per family and the twist
+        anchors (n, 3)) for :func:`qfwall.rebar.sparsity.preallocate_with`."""
+        out = list(self._matrix_rows(layout))
+        nodes = self._anchor[0]
+        if self.has_rotations and nodes.size:
+            idx = 3 * nodes[:, None] + np.arange(3, dtype=np.int32)
+            out.append(layout.local_index(self.field_indices[1], idx.ravel()).reshape(-1, 3))
+        return out
+
     def commit(self) -> None:
         for bars in self.bars:
             bars.commit()
