@@ -231,7 +231,7 @@ def identify(data: LatticeData, opt: ChainOptions | None = None, log=print) -> I
     a, b = np.trapezoid(curves["tension"]["lattice"], grid), np.trapezoid(cont["stress"],
                                                                           cont["strain"])
     inv["tension_energy"] = Inverse("tension_energy", float(b), abs(b - a) / a,
-                                    "|W_continuum - W_lattice| / W_lattice, work to the end "
+                                    "abs(W_continuum - W_lattice) / W_lattice, work to the end "
                                     "of the tension test (energy equivalence check)")
     # 5-6. alpha0 and mu0 on the cycle closest to the reference level
     if data.cycles:

@@ -180,5 +180,5 @@ def solve_scalar(name: str, f: Callable[[float], float], target: float, grid: np
         value = float(sol.x) if abs(sol.fun) < abs(g[i]) else float(grid[i])
         bracketed = False
     res = abs(f(value) - target) / abs(target)
-    return Inverse(name, value, float(res), f"|continuum - lattice| / |lattice| at {name}",
+    return Inverse(name, value, float(res), f"abs(continuum - lattice) / abs(lattice) at {name}",
                    bracketed=bracketed, roots=roots, grid=grid, response=resp, target=target)

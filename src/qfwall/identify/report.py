@@ -1,0 +1,149 @@
+"""``report/report.md``: identified values next to the thesis', residuals, statistics,
+figures, run time (identification spec "Deliverable")."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from qfwall.identify import figures
+from qfwall.identify.chain import Identification
+
+#: thesis values (Grégoire set, chapter 5 §2: §5.2.1, table 5.1, §5.2.1.3, §5.2.2)
+THESIS = {"E": 37e9, "nu": 0.21, "eps0": 1.042e-4, "eps0_cv": 0.076, "B0": 4.483e-3,
+          "B0_cv": 0.455, "E_E0": 2.023, "E_E0_cv": 0.151, "E_F0": 5.683, "E_F0_cv": 0.278,
+          "rho": 0.103, "alpha0": 6.5, "mu0": 2.89,
+          "k0": {"consolidation": 4.5, "dissipation": 0.28, "mazars": 0.0}}
+#: 2.89 read as sqrt(3 J2) <= mu |I1/3|, expressed on this project's sqrt(J2)/tr scale
+MU0_THESIS_ON_OUR_SCALE = 2.89 / (3.0 * math.sqrt(3.0))
+
+
+def _g(x: float) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.4g}"
+
+
+def _explain(res: Identification, meta: dict) -> dict[str, str]:
+    st, inv = res.stats, res.inverses
+    n = st["eps0"]["n"]
+    lat = meta.get("lattice", {})
+    size = lat.get("particles_across", "?")
+    ex = {}
+    ex["E"] = (f"Lattice of {size} particles across (thesis: >= 50, converged elasticity); "
+               "the beam inertia is read as rectangular (lattice spec), which with this set "
+               "gives E = 37.6 GPa, nu = 0.18 on 50 x 50 particles; smaller lattices and "
+               "fewer realizations move E by a few per cent.")
+    ex["nu"] = ("nu is the lattice's own (no beam-level recalibration of alpha is done here); "
+                "the rectangular-inertia reading gives a lower nu than the thesis' 0.21 "
+                "(lattice spec: 0.18 on 50 x 50).")
+    ex["eps0"] = (f"eq. 5.4 on {n} realizations (thesis: 200) with E_E0 read by the "
+                  f"'{res.options.E_E0_rule}' rule; eps0 scales as sqrt(E_E0/E), so it follows "
+                  "the lattice's peak elastic energy, which depends on its size and Weibull "
+                  "thresholds.")
+    ex["B0"] = ("mean of the per-realization B0 of eq. 5.6 at h_c; B0 is a convex function of "
+                "E_F0 - E_E0 (Jensen), so it exceeds B0 of the mean energies "
+                f"({_g(st['B0_of_means'])}). The thesis' own table 5.1 is not consistent with "
+                "eq. 5.6: its mean energies (2.023 J, 5.683 J) give 5.46e-3, not 4.483e-3.")
+    a = inv.get("alpha0")
+    ex["alpha0"] = ("driver-based least squares along the same unloading (the continuum's "
+                    "incremental crack stress changes its lateral strains, so the closure "
+                    "argument tr eps_f / I_max is not the axial ratio)"
+                    + (f"; the plain sigmoid fit on the axial ratio gives "
+                       f"{_g(a.extra.get('direct_sigmoid_fit'))}" if a else "")
+                    + ". The lattice closed-crack proportion (contacts / broken beams) of a "
+                    "small lattice is noisy and not exactly centred at zero crack strain.")
+    m = inv.get("mu0")
+    ex["mu0"] = ("Conventions differ: this project's cone is sqrt(J2) <= -mu0 tr(sigma_f) "
+                 "(continuum spec §2); the thesis' 2.89 read as sqrt(3 J2) <= mu |I1/3| is "
+                 f"{MU0_THESIS_ON_OUR_SCALE:.3f} on this scale. A near-uniaxial closed crack "
+                 "never slides for mu0 > 1/sqrt(3) = 0.577, so E_mu(mu0) rises from 0 at mu0 = 0 "
+                 "and drops to 0 near 0.58: two roots in general"
+                 + (f" ({', '.join(_g(r) for r in m.roots)}); the '{res.options.mu0_pick}' one is "
+                    "kept" if m and len(m.roots) > 1 else "")
+                 + (". The lattice friction energy is out of the continuum's reach: the "
+                    "closest value is reported (not bracketed)." if m and not m.bracketed
+                    else "."))
+    k = inv.get("k0")
+    ex["k0"] = ("In this project's reading the consolidation formulation leaves the peak at the "
+                "damage threshold (it only slows the post-peak softening), so the simple-shear "
+                "peak barely depends on k0 and the inverse analysis is weak; the dissipation "
+                "formulation raises the compression peak with k0 and forbids compressive "
+                "failure near k0 = 0.5 (continuum spec §1). The k0 runs use closure "
+                f"{'on' if res.options.k0_closure else 'off'} (with closure on, the scalar theta "
+                "restores the full stiffness in compression and half of it at zero crack trace, "
+                "so neither test has a peak)."
+                + ("" if k is None or k.bracketed else " Here the lattice peak is outside the "
+                   "continuum's range over the scanned k0: the closest k0 is reported."))
+    return ex
+
+
+def write_report(res: Identification, out: Path, meta: dict) -> Path:
+    """Figures and ``report.md`` in ``out`` (created)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    figs = [figures.tension(res, out)]
+    if res.stats["eps0"]["n"] >= 3:
+        figs.append(figures.histograms(res, out))
+    for f in (figures.closure, figures.friction, figures.k0):
+        name = f(res, out)
+        if name:
+            figs.append(name)
+    v, st, inv = res.values, res.stats, res.inverses
+    ex = _explain(res, meta)
+    k0_t = THESIS["k0"][v["formulation"]]
+    rows = [("E (GPa)", v["E"] / 1e9, THESIS["E"] / 1e9, "elastic", ex["E"]),
+            ("nu", v["nu"], THESIS["nu"], "elastic", ex["nu"]),
+            ("eps0 (mean)", v["eps0"], THESIS["eps0"], None, ex["eps0"]),
+            (f"B0 at h_c = {v['h_c']} m (m3/J)", v["B0"], THESIS["B0"], None, ex["B0"]),
+            ("alpha0", v["alpha0"], THESIS["alpha0"], "alpha0", ex["alpha0"]),
+            ("mu0 (sqrt(J2)/tr scale)", v["mu0"], THESIS["mu0"], "mu0", ex["mu0"]),
+            (f"k0 ({v['formulation']})", v["k0"], k0_t, "k0", ex["k0"])]
+    L = ["# Identification of the continuum parameters from the lattice", ""]
+    meta_l = meta.get("lattice", {})
+    L += [f"Lattice set: **{meta_l.get('set', '?')}**; campaign: "
+          f"**{meta.get('realizations', '?')} realizations** of the tension test on a "
+          f"{meta_l.get('width', '?')} x {meta_l.get('height', '?')} m specimen "
+          f"(l_p = {meta_l.get('l_p', '?')} m, {meta_l.get('particles_across', '?')} particles "
+          f"across; thesis: 200 realizations, 50 particles across). "
+          f"Run time of the chain: **{meta.get('elapsed', float('nan')):.1f} s** "
+          f"(lattice {meta.get('elapsed_lattice', float('nan')):.1f} s, identification "
+          f"{meta.get('elapsed_identify', float('nan')):.1f} s).", ""]
+    L += ["## Identified values next to the thesis'", "",
+          "| parameter | identified | thesis | residual of its inverse analysis "
+          "| why they differ |",
+          "|---|---|---|---|---|"]
+    for name, val, th, key, why in rows:
+        r = inv.get(key) if key else None
+        rtxt = f"{r.residual:.3g}" + ("" if r.bracketed else " (not bracketed)") if r else \
+            "energy equivalence (exact)"
+        L.append(f"| {name} | {_g(val)} | {_g(th)} | {rtxt} | {why} |")
+    L += ["", f"The thesis' mu0 = 2.89, if it meant sqrt(3 J2) and I1/3, is "
+          f"{MU0_THESIS_ON_OUR_SCALE:.3f} on this project's scale.", ""]
+    L += ["## Inverse analyses", "", "| analysis | value | residual | definition | reached |",
+          "|---|---|---|---|---|"]
+    for k, r in inv.items():
+        L.append(f"| {k} | {_g(r.value)} | {r.residual:.3g} | {r.residual_def} | "
+                 f"{'yes' if r.bracketed else 'no'} |")
+    L += ["", "## Statistics over the realizations (table 5.1)", "",
+          "| quantity | mean | cv | thesis mean | thesis cv |", "|---|---|---|---|---|"]
+    for q, tm, tc in (("E_E0", THESIS["E_E0"], THESIS["E_E0_cv"]),
+                      ("E_F0", THESIS["E_F0"], THESIS["E_F0_cv"]),
+                      ("eps0", THESIS["eps0"], THESIS["eps0_cv"]),
+                      ("B0", THESIS["B0"], THESIS["B0_cv"]), ("G_F", None, None)):
+        L.append(f"| {q} | {_g(st[q]['mean'])} | {_g(st[q]['cv'])} | {_g(tm)} | {_g(tc)} |")
+    c = st["correlation"]
+    L += ["", f"Correlation of E_E0 and E_F0: cov = {_g(c['cov_E_E0_E_F0'])} J^2, rho = "
+          f"{_g(c['rho_E_E0_E_F0'])} (thesis: 0.047, 0.103).", ""]
+    if res.fits:
+        L += ["Fitted laws (maximum likelihood, Kolmogorov-Smirnov goodness of fit):", "",
+              "| quantity:law | parameters (scipy) | KS | p-value |", "|---|---|---|---|"]
+        for k, f in res.fits.items():
+            L.append(f"| {k} | {', '.join(_g(p) for p in f.params)} | {f.ks:.3f} | "
+                     f"{f.p_value:.3f} |")
+        L.append("")
+    if res.curves.get("closure"):
+        L += ["Closure validation at every eps_f_max (fig. 5.9): RMS of continuum theta - "
+              "lattice proportion: " + ", ".join(f"{x['eps_f_max']:.2e}: {x['rms']:.3f}"
+                                                 for x in res.curves["closure"]), ""]
+    L += ["## Figures", ""] + [f"![{f}]({f})" for f in figs] + [""]
+    (out / "report.md").write_text("\n".join(L))
+    return out / "report.md"
