@@ -12,11 +12,14 @@ ENV DEBIAN_FRONTEND=noninteractive \
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MPLBACKEND=Agg \
     NUMBA_CACHE_DIR=/var/cache/qfwall-numba
 
-# The package list is read from the one file that docker/run also reads.
+# The package list is read from the one file that docker/run also reads. No Recommends, as in
+# the root that docker/run builds with mmdebstrap, so both have the same packages (measured:
+# with Recommends the image was 5.26 GB). apt-get clean: a base without docker-clean (e.g. an
+# mmdebstrap import) otherwise keeps the downloaded .deb files (measured: 0.70 GB).
 COPY docker/debian-packages.txt /tmp/debian-packages.txt
 RUN apt-get update \
- && sed 's/#.*//' /tmp/debian-packages.txt | xargs apt-get install -y \
- && rm -rf /var/lib/apt/lists/*
+ && sed 's/#.*//' /tmp/debian-packages.txt | xargs apt-get install -y --no-install-recommends \
+ && apt-get clean && rm -rf /var/lib/apt/lists/*
 
 COPY . /opt/qfwall
 RUN pip install --no-deps --no-build-isolation --break-system-packages /opt/qfwall \
