@@ -103,17 +103,21 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     rng = np.random.default_rng(0)
-    print(f"material kernel benchmark: n = {args.n} points, best of {args.repeat}, one core")
+    print(f"material kernel benchmark: n = {args.n} points, best of {args.repeat}, one thread; "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (wall clock figures "
+          "are only meaningful on an idle machine)")
     for name, eps, state, props, frac in regimes(args.n, rng):
         sig, K, new, status = arrays(args.n)
         update(eps[:10], state[:10], props[:10], sig[:10], K[:10], new[:10], status[:10])
-        best = np.inf
+        best_cpu = best_wall = np.inf
         for _ in range(args.repeat):
-            t = time.perf_counter()
+            c, t = time.thread_time(), time.perf_counter()
             update(eps, state, props, sig, K, new, status)
-            best = min(best, time.perf_counter() - t)
-        print(f"  {name:24s} {args.n / best / 1e6:6.2f} e6 updates/s  ({best * 1e3:7.1f} ms, "
-              f"{100 * frac:5.1f} % of points in this regime)")
+            best_wall = min(best_wall, time.perf_counter() - t)
+            best_cpu = min(best_cpu, time.thread_time() - c)
+        print(f"  {name:24s} {args.n / best_cpu / 1e6:6.2f} e6 updates/s per CPU second "
+              f"({args.n / best_wall / 1e6:5.2f} e6/s wall clock; {100 * frac:5.1f} % of points "
+              "in this regime)")
     for label, t_import, t_first in compile_times():
         print(f"  JIT, {label:22s}: first update call {t_first:6.2f} s "
               f"(import {t_import:.2f} s)")

@@ -17,7 +17,13 @@ import numba
 import numpy as np
 
 from qfwall.material import layout as L
-from qfwall.material.spectral import FASTMATH, eigvals, positive_part, square
+from qfwall.material.spectral import (
+    FASTMATH,
+    eigvals,
+    negative_part_iso,
+    positive_part,
+    square,
+)
 
 #: eq. 4.58 prints k0/K <I1(C:eps)>_-; the spec reads the mean stress: <tr sig~>_- / (3 K)
 DISSIPATION_TRACE_FACTOR = 3.0
@@ -77,10 +83,10 @@ def _apply_C(lam, G2, v, out):
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, ef, sf, efp_inc,
-           dth, dCef, T):
-    """Update point ``p`` of the 2D/3D arrays. Everything after ``snew`` is 1D scratch (6,)
-    except ``T`` (6, 6): no array views are created per point (their reference counting
-    costs as much as the law). Returns OK or FAILED."""
+           dth, dCef):
+    """Update point ``p`` of the 2D/3D arrays. Everything after ``snew`` is 1D scratch of
+    shape (6,): no array view is created per point (their reference counting costs as much
+    as the law itself). Returns OK or FAILED."""
     for a in range(6):
         eps[a] = eps_all[p, a]
     E = pr[p, L.P_E]
@@ -140,7 +146,7 @@ def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, e
                 s2 = lam * tr_eps + G2 * e2v
                 s3 = lam * tr_eps + G2 * e3
                 # <sig~>_- by projectors: sig~ = lam tr 1 + 2G eps is a polynomial of eps
-                nneg2 = positive_part(st, _sq(st, tmp), s1, s2, s3, -1.0, sm)
+                nneg2 = negative_part_iso(eps, e2, e1, e2v, e3, st, s1, s2, s3, sm)
                 nneg = math.sqrt(nneg2)
                 nst = math.sqrt(nst2)
                 ratio = nneg / nst
@@ -174,19 +180,20 @@ def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, e
                     for a in range(6):
                         dD[a] += dD_dk * dk[a]
 
-    # matrix stress and tangent: (1-D) C - sig~ (x) dD/deps
-    for i in range(6):
-        sig[p, i] = (1.0 - D) * st[i]
-        for j in range(6):
-            K[p, i, j] = -st[i] * dD[j]
-        K[p, i, i] += (1.0 - D) * G2
-    for i in range(3):
-        for j in range(3):
-            K[p, i, j] += (1.0 - D) * lam
-
     # --- cracks: closure (eq. 4.65-4.70) and friction (eq. 4.75-4.80) -----------------
+    # The tangent is assembled once as
+    #   K = cC C + a1 sig~ (x) dD + a2 dCef (x) dth + s_tr (x) dc + 1 (x) g
+    # matrix part (1-D) C - sig~ (x) dD; closure adds T = theta D C + theta sig~ (x) dD
+    # + dCef (x) dth (d sig_f_trial / d eps); a radial return replaces T by
+    # cr T + s_tr (x) dc + (1 - cr)/3 1 (x) dp (closed forms below).
+    cC = 1.0 - D
+    a1 = -1.0
+    a2 = 0.0
+    slid = False
     for a in range(6):
         ef[a] = D * eps[a]
+        dth[a] = 0.0
+        dCef[a] = 0.0
     x = D * tr_eps
     I_max = max(sn[p, _IMAX], x)
     dwmu = 0.0
@@ -200,10 +207,7 @@ def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, e
         r = max(I_max, R_FLOOR * eps0)
         theta = sigmoid(-alpha0 * x / r)
         # d theta / d eps: zero when r = x (new maximum, ratio fixed at 1)
-        if r == x:
-            for a in range(6):
-                dth[a] = 0.0
-        else:
+        if r != x:
             c = -theta * (1.0 - theta) * alpha0 / r
             for a in range(6):
                 dth[a] = c * tr_eps * dD[a]
@@ -211,19 +215,11 @@ def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, e
                 dth[a] += c * D
         for a in range(6):
             tmp[a] = ef[a] - sn[p, _EF + a]
-        _apply_C(lam, G2, tmp, dCef)
+        _apply_C(lam, G2, tmp, dCef)  # C : (eps_f - eps_f_n)
         for a in range(6):
             sf[a] = sn[p, _SF + a] + theta * dCef[a]
-        # T = d sig_f_trial / d eps = dCef (x) dth + theta D C + theta sig~ (x) dD
-        for i in range(6):
-            for j in range(6):
-                T[i, j] = dCef[i] * dth[j] + theta * st[i] * dD[j]
-            T[i, i] += theta * D * G2
-        for i in range(3):
-            for j in range(3):
-                T[i, j] += theta * D * lam
         ptr = sf[0] + sf[1] + sf[2]
-        slid = False
+        cr = 1.0
         if friction and ptr < 0.0:
             ps3 = ptr / 3.0
             for a in range(6):
@@ -245,39 +241,51 @@ def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, e
                     sf[a] = s_new
                 for a in range(3):
                     sf[a] += ps3
-                # tangent of the return, with dp = 1.T, ds = T - 1/3 1 (x) dp (s deviatoric):
-                # dsig_f = cr T + s_trial (x) dc + (1 - cr)/3 1 (x) dp,
-                # dc = -mu0 dp / q + mu0 ptr dq / q^2, dq = s_trial . T / (2 q)
+                # dp = 1.T = theta D (3 lam + 2G) 1 + theta tr(sig~) dD + tr(dCef) dth
+                # dq = s.T / (2q) = (theta D 2G s + theta (s.sig~) dD + (s.dCef) dth) / (2q)
+                # dc = -mu0 dp / q + mu0 ptr dq / q^2 ; g = (1 - cr)/3 dp  (dk holds dc)
+                trst = st[0] + st[1] + st[2]
+                trdc = dCef[0] + dCef[1] + dCef[2]
+                s_st = 0.0
+                s_dc = 0.0
+                for a in range(6):
+                    s_st += tmp[a] * st[a]
+                    s_dc += tmp[a] * dCef[a]
+                c3 = theta * D * (3.0 * lam + G2)
                 for j in range(6):
-                    dpj = T[0, j] + T[1, j] + T[2, j]
-                    dq = 0.0
-                    for a in range(6):
-                        dq += tmp[a] * T[a, j]
-                    dq /= 2.0 * q
-                    dc = -mu0 * dpj / q + mu0 * ptr * dq / (q * q)
-                    for a in range(6):
-                        K[p, a, j] += cr * T[a, j] + tmp[a] * dc
-                    cp = (1.0 - cr) / 3.0 * dpj
-                    for a in range(3):
-                        K[p, a, j] += cp
-        if not slid:
-            for i in range(6):
-                for j in range(6):
-                    K[p, i, j] += T[i, j]
-        for a in range(6):
-            sig[p, a] += sf[a]
+                    dpj = theta * trst * dD[j] + trdc * dth[j] + (c3 if j < 3 else 0.0)
+                    dqj = (theta * D * G2 * tmp[j] + theta * s_st * dD[j] + s_dc * dth[j]) / (2 * q)
+                    dk[j] = -mu0 * dpj / q + mu0 * ptr * dqj / (q * q)
+                    e2[j] = (1.0 - cr) / 3.0 * dpj  # g (e2 no longer needed)
+        cC += cr * theta * D
+        a1 += cr * theta
+        a2 = cr
+    for a in range(6):  # sf = 0 without closure
+        sig[p, a] = (1.0 - D) * st[a] + sf[a]
+    for i in range(6):
+        ai = a1 * st[i]
+        bi = a2 * dCef[i]
+        for j in range(6):
+            K[p, i, j] = ai * dD[j] + bi * dth[j]
+        K[p, i, i] += cC * G2
+    for i in range(3):
+        for j in range(3):
+            K[p, i, j] += cC * lam
+    if slid:
+        for i in range(6):
+            for j in range(6):
+                K[p, i, j] += tmp[i] * dk[j] + (e2[j] if i < 3 else 0.0)
 
     # --- state and energies (spec §3) ----------------------------------------------
+    # Y = 1/2 eps:C:eps = 1/2 (lam tr^2 + 2G eps.eps)
     dwext = 0.0
-    Yn = 0.0
-    Yc = 0.0
-    for a in range(6):
-        dk[a] = sn[p, _E + a]
-    _apply_C(lam, G2, dk, tmp)
+    trn = sn[p, _E] + sn[p, _E + 1] + sn[p, _E + 2]
+    en2 = 0.0
     for a in range(6):
         dwext += 0.5 * (sn[p, _S + a] + sig[p, a]) * (eps[a] - sn[p, _E + a])
-        Yn += 0.5 * sn[p, _E + a] * tmp[a]
-        Yc += 0.5 * eps[a] * st[a]
+        en2 += sn[p, _E + a] * sn[p, _E + a]
+    Yn = 0.5 * (lam * trn * trn + G2 * en2)
+    Yc = 0.5 * (lam * tr_eps * tr_eps + G2 * nf2)
     snew[p, _D] = D
     snew[p, _IMAX] = I_max
     for a in range(6):
@@ -300,12 +308,6 @@ def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, e
         acc += snew[p, c]
     ok = math.isfinite(acc)
     return L.OK if ok else L.FAILED
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def _sq(m, out):
-    square(m, out)
-    return out
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
@@ -333,7 +335,6 @@ def update(eps, state_n, props, sig, tangent, state_new, status) -> int:
     efp_inc = np.empty(6)
     dth = np.empty(6)
     dCef = np.empty(6)
-    T = np.empty((6, 6))
     nfail = 0
     for p in range(n):
         good = True
@@ -342,7 +343,7 @@ def update(eps, state_n, props, sig, tangent, state_new, status) -> int:
                 good = False
         if good:
             st_p = _point(p, eps, state_n, props, sig, tangent, state_new, e_l, st, e2, ep, dD,
-                          tmp, sm, dk, ef, sf, efp_inc, dth, dCef, T)
+                          tmp, sm, dk, ef, sf, efp_inc, dth, dCef)
             good = st_p == L.OK
         if good:
             status[p] = L.OK

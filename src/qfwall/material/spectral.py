@@ -201,3 +201,26 @@ def positive_part(m, m2, e1, e2, e3, sgn, out):
         out[a] = m[a]
     add_projector(m, m2, sgn * f3, sgn * f1, sgn * f2, -sgn * f3, out)
     return f1 * f1 + f2 * f2
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def negative_part_iso(m, m2, e1, e2, e3, t, s1, s2, s3, out):
+    """``out = <t>_-`` for ``t`` coaxial with ``m`` with principal values ``s1 >= s2 >= s3``
+    paired with ``e1 >= e2 >= e3`` of ``m`` (e.g. ``t = C : m``), using the projectors of
+    ``m`` (``m2 = m.m``): no second square. Returns ``sum <s_i>_-^2``."""
+    for a in range(6):
+        out[a] = 0.0
+    if s3 >= 0.0:
+        return 0.0
+    if s1 < 0.0:
+        for a in range(6):
+            out[a] = t[a]
+        return s1 * s1 + s2 * s2 + s3 * s3
+    if s2 >= 0.0:  # only s3 < 0 (then e3 < e2 <= e1)
+        add_projector(m, m2, e3, e1, e2, s3, out)
+        return s3 * s3
+    # s2, s3 < 0 <= s1: <t>_- = t - s1 P1 (e1 > e2 >= e3)
+    for a in range(6):
+        out[a] = t[a]
+    add_projector(m, m2, e1, e2, e3, -s1, out)
+    return s2 * s2 + s3 * s3
