@@ -34,7 +34,7 @@ class BlockProblem:
     """Concrete (optional linear-elastic, isotropic E_c, nu_c) + one coupling."""
 
     def __init__(self, V: dolfinx.fem.FunctionSpace, coupling, E_c: float = 0.0,
-                 nu_c: float = 0.2, preallocate: bool = True):
+                 nu_c: float = 0.2, preallocate: bool = False):
         self.V = V
         self.coupling = coupling
         self.spaces = [V, *coupling.spaces(V)]
@@ -73,7 +73,7 @@ class BlockProblem:
         self.b = dolfinx.fem.petsc.create_vector_block(self.L)
         self.x = self.b.duplicate()
         self.layout = BlockLayout(self.spaces, self.A)
-        if preallocate:  # union pattern forms + beam blocks (else: mallocs at 1st assembly)
+        if preallocate:  # new matrix with the union pattern (else: the coupling extends it)
             from qfwall.rebar.sparsity import preallocate_with
 
             dolfinx.fem.petsc.assemble_matrix_block(self.A, self.a, bcs=[])

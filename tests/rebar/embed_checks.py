@@ -175,25 +175,32 @@ def check_box_anchor_rotations() -> None:
 
 
 def check_preallocation_complete() -> None:
-    """preallocate_with: the union pattern holds every coupling entry (a strict matrix
-    accepts the first assembly) and gives the same Jacobian as PETSc's mallocs."""
+    """The coupling's pattern extension (in place, first assembly) and preallocate_with (a
+    new matrix) hold every coupling entry (a strict matrix accepts later assemblies) and
+    give the same Jacobian as PETSc's mallocs."""
     from petsc4py import PETSc
 
     fam = [(BarFamily("x", D, ST, "timoshenko"), [1]), (BarFamily("z", D, ST, "truss"), [2])]
-    pb, cp = _box_problem(1e9, fam)
     rng = np.random.default_rng(COMM.rank)
-    for f in pb.fields:
-        f.x.array[:] = 1e-4 * rng.normal(size=f.x.array.size)
-        f.x.scatter_forward()
-    pb.A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
-    A1 = pb.jacobian().copy()
-    pb2, _ = _box_problem(1e9, fam, preallocate=False)  # forms' pattern; mallocs for beams
-    for f, g in zip(pb2.fields, pb.fields, strict=True):
-        f.x.array[:] = g.x.array
-    A2 = pb2.jacobian()
-    assert A2.getInfo()["nz_used"] == A1.getInfo()["nz_used"]
-    A2.axpy(-1.0, A1, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
-    assert A2.norm() <= 1e-12 * A1.norm(), A2.norm()
+    ref = None
+    mats = []
+    for mode in ("mallocs", "extend", "preallocate_with"):
+        pb, cp = _box_problem(1e9, fam, preallocate=mode == "preallocate_with")
+        cp.extend_pattern = mode == "extend"
+        if ref is None:
+            ref = [1e-4 * rng.normal(size=f.x.array.size) for f in pb.fields]
+        for f, r in zip(pb.fields, ref, strict=True):
+            f.x.array[:] = r
+            f.x.scatter_forward()
+        if mode != "mallocs":
+            pb.A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+        pb.jacobian()
+        pb.A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+        mats.append(pb.jacobian().copy())  # strict: the pattern must be complete
+    for M in mats[1:]:
+        assert M.getInfo()["nz_used"] == mats[0].getInfo()["nz_used"]
+        M.axpy(-1.0, mats[0], structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+        assert M.norm() <= 1e-12 * mats[0].norm(), M.norm()
 
 
 CHECKS = {f.__name__: f for f in (check_line_cantilever, check_line_cyclic_plastic,

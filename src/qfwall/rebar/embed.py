@@ -22,9 +22,10 @@ Each element is evaluated on the rank that owns its parent edge. Contributions e
 Newton's matrix through ``A.setValuesLocalRCV`` (local indices of the :class:`BlockLayout`,
 ADD_VALUES) and its residual through global indices (``BlockLayout.lgmap``); sign
 convention of :mod:`qfwall.fem.coupling` (internal force added to ``b``, tangent to ``A``).
-The u-theta blocks are outside the continuum's sparsity pattern: the Newton sets
-``MAT_NEW_NONZERO_ALLOCATION_ERR`` false (see coupling.py), so they are allocated at the
-first assembly.
+The u-theta blocks are outside the continuum's sparsity pattern: at its first assembly into
+a matrix the coupling re-preallocates it in place to the union pattern
+(:func:`qfwall.rebar.sparsity.extend_pattern`, values kept), instead of PETSc's per-row
+mallocs under ``MAT_NEW_NONZERO_ALLOCATION_ERR`` false (46 s -> ~1 s for the wall).
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from qfwall.fem.coupling import BlockLayout, Coupling, nearest_node
 
 from .element import OUT_EPS_MAX, OUT_EPS_P, OUT_N
 from .family import BarElements, BarFamily
+from .sparsity import extend_pattern
 
 
 def vertex_to_node(V: dolfinx.fem.FunctionSpace) -> np.ndarray:
@@ -98,6 +100,9 @@ class RebarCoupling(Coupling):
         self.bars: list[BarElements] = []
         self.W: dolfinx.fem.FunctionSpace | None = None
         self._index_cache: tuple | None = None
+        #: re-preallocate the Newton matrix at the first assembly (sparsity.extend_pattern)
+        self.extend_pattern = True
+        self._patterned = None
         self._anchor = (np.zeros(0, np.int32), np.zeros((0, 3)), np.zeros(0))
         Q = dolfinx.fem.functionspace(self.submesh, ("DG", 0))
         self._out = {k: dolfinx.fem.Function(Q, name=f"{name}_{k}")
@@ -177,6 +182,11 @@ class RebarCoupling(Coupling):
         u = fields[0].x.array
         th = fields[1].x.array if self.has_rotations else None
         rows = self._matrix_rows(layout)
+        if A is not None and self.has_rotations and self.extend_pattern \
+                and self._patterned != A.handle:
+            # u-theta entries are outside the forms' pattern: add them once (sparsity.py)
+            extend_pattern(A, self.matrix_blocks(layout))
+            self._patterned = A.handle
         for k, bars in enumerate(self.bars):
             if bars.n == 0:
                 continue
