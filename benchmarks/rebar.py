@@ -64,13 +64,13 @@ def bench_assemble(nx: int, repeat: int) -> None:
     grid = dolfinx.mesh.locate_entities(msh, 1, lambda x: np.isclose(x[2], 0.1))  # bar grid
     V = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (3,)))
     first = {}
-    for pre in (False, True):
+    for mode in ("PETSc mallocs", "extend_pattern (default)", "preallocate_with"):
         cp = RebarCoupling(msh, [(BarFamily("grid", 0.012), grid)])
-        t0 = time.perf_counter()
-        pb = BlockProblem(V, cp, E_c=1e9, preallocate=pre)
+        cp.extend_pattern = mode.startswith("extend")
+        pb = BlockProblem(V, cp, E_c=1e9, preallocate=mode == "preallocate_with")
         t1 = time.perf_counter()
         pb.jacobian()
-        first[pre] = (t1 - t0, time.perf_counter() - t1)
+        first[mode] = comm.allreduce(time.perf_counter() - t1, op=MPI.MAX)
     n = comm.allreduce(sum(b.n for b in cp.bars), op=MPI.SUM)
     rng = np.random.default_rng(1)
     for f in pb.fields:
@@ -95,10 +95,8 @@ def bench_assemble(nx: int, repeat: int) -> None:
     tj, tr, tk = (comm.allreduce(min(t), op=MPI.MAX) for t in (tj, tr, tk))
     if comm.rank == 0:
         ndofs = sum(S.dofmap.index_map.size_global * 3 for S in pb.spaces)
-        for pre, (ts, tj1) in first.items():
-            print(f"setup + first Jacobian ({ndofs} dofs, elastic hex concrete + beams), "
-                  f"{'preallocate_with' if pre else 'mallocs at 1st assembly'}: setup "
-                  f"{ts:.2f} s, first Jacobian {tj1:.2f} s")
+        for mode, tj1 in first.items():
+            print(f"first Jacobian ({ndofs} dofs, hex concrete + beams), {mode}: {tj1:.3f} s")
         print(f"embedded grid, {n} beam elements on {comm.size} rank(s): matrix assembly "
               f"{tj * 1e3:.2f} ms ({n / tj:.4g} elements/s), residual {tr * 1e3:.2f} ms "
               f"({n / tr:.4g} elements/s); element routine alone {tk * 1e3:.2f} ms")

@@ -73,6 +73,8 @@ class Steel:
         return self.E * Et / (self.E - Et)
 
 
+# NOTE: element.py's cached kernels compile this function in; Numba's cache does not track
+# that dependency, so touch element.py after changing return_map (or clear NUMBA_CACHE_DIR).
 @numba.njit(cache=True)
 def return_map(eps: float, eps_p: float, p: float, E: float, fy: float, H: float):
     """Radial return of the 1D linear isotropic hardening law (backward Euler).
