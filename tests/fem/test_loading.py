@@ -63,3 +63,16 @@ def test_iterative_solvers_match_mumps(run, linear):
     assert [r["load_factor"] for r in it.rows] == [r["load_factor"] for r in ref.rows]
     for a, b in zip(ref.rows, it.rows, strict=True):
         assert b["reaction"] == pytest.approx(a["reaction"], abs=1e-6 * peak)
+
+
+def test_line_search_reaches_the_same_equilibria(run):
+    opts = FAST + ["loading.max_steps=14", "solver.rtol=1e-10"]
+    ref = run(bar_case(opts))
+    ls = run(bar_case(opts + ["solver.line_search=true"]))
+    peak = max(r["reaction"] for r in ref.rows)
+    a = {round(r["load_factor"], 12): r["reaction"] for r in ref.rows}
+    b = {round(r["load_factor"], 12): r["reaction"] for r in ls.rows}
+    common = sorted(set(a) & set(b))
+    assert len(common) >= 8 and max(common) > 0.1  # beyond the peak (lambda ~ 0.076)
+    for lam in common:
+        assert b[lam] == pytest.approx(a[lam], abs=1e-6 * peak)
