@@ -67,7 +67,8 @@ MATERIAL = {
     "D_max": Key(D_MAX_DEFAULT, "damage cap", float, check=in_range(0, 1, True, True)),
 }
 VARIANT = {"label": Key(REQUIRED, "name of the curve", str)}
-VARIANT.update({k: Key(None, v.doc, v.type, v.choices, v.check) for k, v in MATERIAL.items()})
+VARIANT.update({k: Key(None, f"overrides material.{k}", v.type, v.choices, v.check)
+                for k, v in MATERIAL.items()})
 
 SEGMENT = {
     "strain": Key([], "strain at the end of the segment (tensor components)", list, check=_six),
