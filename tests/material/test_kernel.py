@@ -129,3 +129,12 @@ def test_pure_vectorised_and_failure_flag():
     assert nfail == 1 and status[3] == L.FAILED and np.all(np.isnan(sig[3]))
     assert np.array_equal(new[3], st[3])
     assert np.all(status[np.arange(n) != 3] == L.OK)
+
+
+def test_friction_without_closure_is_inert():
+    rng = np.random.default_rng(6)
+    e = rng.normal(size=(10, 6)) * 3e-4
+    a = call(e, np.zeros((10, L.NSTATE)), make(closure=False, friction=True, mu0=0.1).props(10))
+    b = call(e, np.zeros((10, L.NSTATE)), make(closure=False, friction=False).props(10))
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert np.all(a[2][:, L.W_MU] == 0) and np.all(a[2][:, L.SIG_F] == 0)

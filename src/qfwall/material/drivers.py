@@ -4,13 +4,19 @@ Public contract (issue 3): every driver starts from a virgin state and returns a
 NumPy arrays, one row per given step: ``"strain"``, ``"stress"`` (n, 3, 3), ``"D"``,
 ``"theta"``, ``"w_ext"``, ``"w_D"``, ``"w_mu"`` (n,) (energies per unit volume, cumulative),
 plus ``"I_max"``, ``"eps_f"``, ``"sig_f"``, ``"eps_fp"``, ``"iterations"`` (Newton
-iterations per step, summed over sub-steps).
+iterations per step, summed over sub-steps). ``"theta"`` is the closure function of eq. 4.70
+at the committed state, reported as 0 when closure is off (no stiffness recovery).
 
 Mixed control: each of the six components ``xx, yy, zz, yz, xz, xy`` is given either in
 strain or in stress at every step. The unknown strain components solve
 ``sig_u(eps) = sig_u*`` by Newton with the consistent tangent block ``K_uu`` (quadratic
 convergence); a step that does not converge is bisected (sub-steps), up to ``max_bisect``
 levels. The time loop is Python (one kernel call per iteration of one point).
+
+Known limit: with friction, the lateral equilibrium of a stress-controlled component can
+reach a limit point (the non-associated, trace-preserving return makes ``K_uu`` lose
+positive definiteness); the driver then raises ``RuntimeError`` naming the step. Seen with
+coarse steps (20 per segment) on the deep-compression demo; finer steps pass.
 """
 
 from __future__ import annotations

@@ -35,7 +35,11 @@ VALID_KEYS = (*REQUIRED_KEYS, "B0", "G_F", "h", "D_max")
 @dataclass(frozen=True)
 class MaterialParams:
     """One material of the law: elasticity, damage (eq. 4.53-4.61), closure (eq. 4.70),
-    friction (eq. 4.75-4.80). ``B0`` in m^3/J (or from ``G_F`` and ``h``, eq. 4.63)."""
+    friction (eq. 4.75-4.80). ``B0`` in m^3/J (or from ``G_F`` and ``h``, eq. 4.63).
+
+    Friction acts on the crack stress, which exists only with closure: ``friction=True`` with
+    ``closure=False`` is accepted and has no effect (sigma_f = 0, w_mu = 0).
+    """
 
     E: float
     nu: float
