@@ -150,3 +150,20 @@ def test_cli_runs_demo_and_rejects_unknown_keys(tmp_path):
     keys = subprocess.run([sys.executable, "-m", "qfwall", "run", "--keys"], cwd=ROOT,
                           capture_output=True, text=True)
     assert "`loading.history`" in keys.stdout and "[mesh] kind = 'box'" in keys.stdout
+
+
+def test_energy_balance(run):
+    """Work of the reaction (trapezoid) = internal work w_ext_total; the damage energy (a
+    trapezoid rule on 1/2 eps:C:eps dD at points, spec §3) stays below it up to the rule's
+    step-size error (small steps here)."""
+    d = run(bar_case(FAST + ["output.fields=false", "loading.max_increment=0.004"]))
+    lam = np.array([r["load_factor"] for r in d.rows])
+    R = np.array([r["reaction"] for r in d.rows])
+    u = 2.5e-4 * lam
+    work = np.concatenate([[0.0], np.cumsum(0.5 * (R[1:] + R[:-1]) * np.diff(u))])
+    w_ext = np.array([r["w_ext_total"] for r in d.rows])
+    w_D = np.array([r["w_D_total"] for r in d.rows])
+    np.testing.assert_allclose(w_ext, work, rtol=1e-6, atol=1e-9 * work.max())
+    assert np.all(w_D <= w_ext * 1.002 + 1e-12), np.max(w_D / np.maximum(w_ext, 1e-30))
+    # at the end almost all the work is dissipated (1 % of the peak force remains)
+    assert w_D[-1] > 0.98 * w_ext[-1]
