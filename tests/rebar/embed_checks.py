@@ -203,9 +203,28 @@ def check_preallocation_complete() -> None:
         assert M.norm() <= 1e-12 * mats[0].norm(), M.norm()
 
 
+def check_box_crossing_beams() -> None:
+    """Two beam families crossing at a shared vertex (as the web grids): the crossing node
+    is not torsion-anchored (its twist is the other bar's bending), all other nodes are;
+    the system is regular and 1/2 f.u equals the stored steel energy."""
+    fam = [(BarFamily("x", D, ST, "timoshenko"), [1]),
+           (BarFamily("z", 0.008, ST, "euler_bernoulli"), [2])]
+    pb, cp = _box_problem(1e-3, fam)
+    n_anchor = COMM.allreduce(cp._anchor[0].size, op=MPI.SUM)
+    n_nodes = cp.W.dofmap.index_map.size_global
+    assert n_nodes == 11 + 3 - 1 and n_anchor == n_nodes - 1, (n_nodes, n_anchor)
+    f = np.array([0.0, 15.0, 4.0])
+    pb.point_load(0, [1.0, 0.0, 0.0], f)
+    pb.point_load(0, [0.5, 0.0, 0.1], [0.0, 3.0, 0.0])
+    pb.newton()
+    cp.commit()
+    work = 0.5 * (f @ pb.value(0, [1.0, 0.0, 0.0]) + 3.0 * pb.value(0, [0.5, 0.0, 0.1])[1])
+    assert abs(cp.energies()["w_steel_elastic"] / work - 1) < 1e-6
+
+
 CHECKS = {f.__name__: f for f in (check_line_cantilever, check_line_cyclic_plastic,
                                   check_box_embedded_cantilever, check_box_anchor_rotations,
-                                  check_preallocation_complete)}
+                                  check_box_crossing_beams, check_preallocation_complete)}
 
 if __name__ == "__main__":
     names = sys.argv[1:] or list(CHECKS)

@@ -104,6 +104,7 @@ class RebarCoupling(Coupling):
         self.extend_pattern = True
         self._patterned = None
         self._anchor = (np.zeros(0, np.int32), np.zeros((0, 3)), np.zeros(0))
+        self._w_anchor = self._w_anchor_t = 0.0  # elastic energy of the twist anchors (J)
         Q = dolfinx.fem.functionspace(self.submesh, ("DG", 0))
         self._out = {k: dolfinx.fem.Function(Q, name=f"{name}_{k}")
                      for k in ("N", "eps_p", "eps_max")}
@@ -206,6 +207,7 @@ class RebarCoupling(Coupling):
             idx = kth * nodes[:, None] + np.arange(3, dtype=np.int32)  # (n, 3)
             r = layout.local_index(self.field_indices[1], idx.ravel()).reshape(-1, 3)
             tw = np.einsum("ij,ij->i", th[idx], t)
+            self._w_anchor_t = 0.5 * float(np.sum(kt * tw * tw))
             if A is not None:
                 K = kt[:, None, None] * t[:, :, None] * t[:, None, :]
                 A.setValuesLocalRCV(r, r, K, addv=PETSc.InsertMode.ADD_VALUES)
@@ -227,17 +229,21 @@ class RebarCoupling(Coupling):
     def commit(self) -> None:
         for bars in self.bars:
             bars.commit()
+        self._w_anchor = self._w_anchor_t
         self._update_outputs()
 
     def revert(self) -> None:
         for bars in self.bars:
             bars.revert()
+        self._w_anchor_t = self._w_anchor
 
     def energies(self) -> dict[str, float]:
-        """Committed steel energies (J, summed over ranks): elastic, plastic work and its
-        split into dissipation ``fy p`` and stored hardening ``H p^2/2`` (steel.py)."""
+        """Committed steel energies (J, summed over ranks): elastic (fibres, shear, torsion
+        and the twist anchors' springs), plastic work and its split into dissipation
+        ``fy p`` and stored hardening ``H p^2/2`` (steel.py)."""
         keys = ("steel_elastic", "steel_dissipation", "steel_hardening", "steel_plastic_work")
         tot = np.zeros(len(keys))
+        tot[0] = self._w_anchor
         for bars in self.bars:
             en = bars.energies()
             tot += [en[k] for k in keys]
@@ -253,6 +259,7 @@ class RebarCoupling(Coupling):
         data = {}
         for k, bars in enumerate(self.bars):
             data[f"{k}_eps_p"], data[f"{k}_p"], data[f"{k}_out"] = bars.eps_p, bars.p, bars.out
+        data["w_anchor"] = np.array([self._w_anchor])
         return {key: v.copy() for key, v in data.items()}
 
     def restore(self, data: Mapping[str, np.ndarray]) -> None:
@@ -264,6 +271,7 @@ class RebarCoupling(Coupling):
                                      f"{getattr(bars, attr).shape} (same mesh and ranks)")
                 getattr(bars, attr)[...] = v
             bars.revert()
+        self._w_anchor = self._w_anchor_t = float(np.asarray(data["w_anchor"])[0])
         self._update_outputs()
 
     # --- helpers -------------------------------------------------------------------------
