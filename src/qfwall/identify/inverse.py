@@ -61,9 +61,10 @@ def fit_elastic(strain: np.ndarray, stress: np.ndarray, lateral: np.ndarray | No
     strain, stress = np.asarray(strain, float), np.asarray(stress, float)
     ip = int(np.argmax(stress))
     sel = np.flatnonzero((stress[: ip + 1] <= fraction * stress[ip]) & (strain[: ip + 1] > 0))
-    if sel.size < 2:
-        raise ValueError(f"fit_elastic: fewer than 2 points below {fraction} of the peak "
-                         "stress; refine the tension loading increment")
+    if sel.size == 0:  # coarse increments: the first loaded step (as the lattice's own E, nu)
+        sel = np.flatnonzero(strain > 0)[:1]
+    if sel.size == 0:
+        raise ValueError("fit_elastic: no loaded step in the tension curve")
     e, s = strain[sel], stress[sel]
     lat = None if lateral is None else np.asarray(lateral, float)[sel]
     E_guess = float(np.dot(e, s) / np.dot(e, e))
