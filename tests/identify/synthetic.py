@@ -18,13 +18,16 @@ def true_params(**changes) -> MaterialParams:
 
 
 def tension_runs(n: int, seed: int = 3, steps: int = 6000) -> tuple[list, np.ndarray, np.ndarray]:
-    """``n`` continuum tension histories with eps0 ~ normal(cv 0.07), B0 ~ lognormal(cv 0.3);
+    """``n`` continuum tension histories with eps0 ~ normal(cv 0.07), B0 ~ lognormal(cv 0.3),
+    both rescaled to sample means equal to ``TRUE`` (the cycles are generated with it);
     the point has the specimen's size (h_c = h_d), no closure (the tension identification
     concerns the damage part, §5.2.1)."""
     rng = np.random.default_rng(seed)
-    eps0 = TRUE["eps0"] * (1 + 0.07 * rng.standard_normal(n))
+    z = rng.standard_normal(n)
+    eps0 = TRUE["eps0"] * (1 + 0.07 * (z - z.mean()))  # sample mean = TRUE (the cycles' value)
     s = np.sqrt(np.log(1 + 0.3**2))
-    B0 = TRUE["B0"] * rng.lognormal(-0.5 * s * s, s, n)
+    f = rng.lognormal(-0.5 * s * s, s, n)
+    B0 = TRUE["B0"] * f / f.mean()
     runs = []
     for e0, b0 in zip(eps0, B0, strict=True):
         out = C.tension(true_params(eps0=float(e0), B0=float(b0)), Specimen(), 3e-3, steps)

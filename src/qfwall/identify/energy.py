@@ -84,7 +84,7 @@ def eps0_from_energy(E_E0: np.ndarray | float, E: float, V_d: float) -> np.ndarr
     """``eps0 = sqrt(2 E_E0 / (V_d E))`` (eq. 5.4)."""
     E_E0 = np.asarray(E_E0, dtype=float)
     if np.any(~(E_E0 > 0)):
-        raise ValueError(f"E_E0 = {E_E0[~(E_E0 > 0)].ravel()[0]!r} J: must be > 0 "
+        raise ValueError(f"E_E0 = {float(E_E0[~(E_E0 > 0)].ravel()[0])!r} J: must be > 0 "
                          "(no elastic energy peak found in the tension test)")
     if not E > 0 or not V_d > 0:
         raise ValueError(f"E = {E!r} Pa, V_d = {V_d!r} m^3: both must be > 0")
@@ -106,10 +106,10 @@ def B0_from_energies(E_E0: np.ndarray | float, E_F0: np.ndarray | float, spec: S
     bad = np.flatnonzero(~(denom > 0))
     if bad.size:
         i = int(bad[0])
-        h_max = spec.h_d * E_F0[i] / E_E0[i]
-        raise ValueError(f"realization {i}: damage.h_c = {h_c!r} m too large for E_F0 = "
-                         f"{E_F0[i]!r} J, E_E0 = {E_E0[i]!r} J (eq. 5.6 needs "
-                         f"h_c < h_d E_F0/E_E0 = {h_max!r} m)")
+        h_max = float(spec.h_d * E_F0[i] / E_E0[i])
+        raise ValueError(f"realization {i}: damage.h_c = {float(h_c)!r} m too large for "
+                         f"E_F0 = {float(E_F0[i])!r} J, E_E0 = {float(E_E0[i])!r} J (eq. 5.6 "
+                         f"needs h_c < h_d E_F0/E_E0 = {h_max!r} m)")
     return 2.0 * h_c * spec.S_d / denom
 
 

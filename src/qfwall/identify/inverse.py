@@ -127,9 +127,9 @@ def fit_alpha0_driver(x: np.ndarray, proportion: np.ndarray,
     point driver along the same unloading (``theta_along(alpha0) -> (ratio, theta)``, ratio
     decreasing), to the lattice ``proportion`` at the shared abscissa ``x = eps/eps_u``.
 
-    Unlike :func:`fit_alpha0`, this accounts for the continuum's own residual strains:
-    along an unloading the closure reference ``tr eps_f / I_max`` is not ``eps/eps_u``
-    (the incremental crack stress of eq. 4.66 changes the lateral strains), so the
+    Unlike :func:`fit_alpha0`, this accounts for friction: without it the uniaxial path
+    stays proportional and ``tr eps_f / I_max = eps/eps_u``; once closed cracks slide
+    (eq. 4.75-4.80) the crack-stress deviator is scaled, the lateral strains change and the
     sigmoid fitted on the axial ratio is not the law's alpha0. Residual: RMS of the misfit."""
     x, p = np.asarray(x, float), np.asarray(proportion, float)
     ok = np.isfinite(x) & np.isfinite(p)

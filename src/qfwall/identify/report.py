@@ -44,9 +44,9 @@ def _explain(res: Identification, meta: dict) -> dict[str, str]:
                 f"({_g(st['B0_of_means'])}). The thesis' own table 5.1 is not consistent with "
                 "eq. 5.6: its mean energies (2.023 J, 5.683 J) give 5.46e-3, not 4.483e-3.")
     a = inv.get("alpha0")
-    ex["alpha0"] = ("driver-based least squares along the same unloading (the continuum's "
-                    "incremental crack stress changes its lateral strains, so the closure "
-                    "argument tr eps_f / I_max is not the axial ratio)"
+    ex["alpha0"] = ("driver-based least squares along the same unloading, with the mu0 found "
+                    "(friction scales the crack-stress deviator, changes the lateral strains, "
+                    "so the closure argument tr eps_f / I_max is not the axial ratio)"
                     + (f"; the plain sigmoid fit on the axial ratio gives "
                        f"{_g(a.extra.get('direct_sigmoid_fit'))}" if a else "")
                     + ". The lattice closed-crack proportion (contacts / broken beams) of a "
