@@ -336,11 +336,16 @@ class ContactSet:
     def keys(self, n: int) -> np.ndarray:
         return self.ci * n + self.cj
 
-    def matrix(self, E: float, ndof: int, x: np.ndarray) -> sp.csr_matrix:
-        """Predictor stiffness of the contacts (eq. 2.15, second sum); ``x`` current centres."""
+    def element_matrices(self, E: float, x: np.ndarray):
+        """(dofs (k, 6), predictor matrices (k, 6, 6)); ``x`` current centres (n, 2)."""
         ke = predictor_matrices(self.nrm, self.Lc, self.lc, self.C, x[self.ci], x[self.cj], E)
         d = np.arange(3)
         dofs = np.hstack((3 * self.ci[:, None] + d, 3 * self.cj[:, None] + d))
+        return dofs, ke
+
+    def matrix(self, E: float, ndof: int, x: np.ndarray) -> sp.csr_matrix:
+        """Predictor stiffness of the contacts (eq. 2.15, second sum)."""
+        dofs, ke = self.element_matrices(E, x)
         rows = np.repeat(dofs, 6, axis=1).ravel()
         cols = np.tile(dofs, (1, 6)).ravel()
         return sp.csr_matrix((ke.ravel(), (rows, cols)), shape=(ndof, ndof))

@@ -85,7 +85,7 @@ def run_test(spec: TestSpec | dict, seed: int, keep_lattice: bool = True, callba
         "x_at_peak": float(x[np.argmax(y)] if np.max(y) > 0 else x[np.argmin(y)]),
         "E_mu_end": float(curves["E_mu"][-1]),
     }
-    sc.update(_elastic(curves, info, spec))
+    sc.update(_elastic(solver.elastic, info, spec))
     timers = dict(solver.timers, mesh=t_mesh, total=time.perf_counter() - t0)
     sc["elapsed"] = timers["total"]
     pairs = np.column_stack((solver.contacts.ci, solver.contacts.cj))
@@ -97,25 +97,22 @@ def run_test(spec: TestSpec | dict, seed: int, keep_lattice: bool = True, callba
     )
 
 
-def _elastic(curves: dict, info: dict, spec: TestSpec) -> dict:
-    """E and ν from the first load step (elastic): central-zone strains (E, nu) and the
-    nominal strain (E_nominal)."""
+def _elastic(first: dict | None, info: dict, spec: TestSpec) -> dict:
+    """E and ν from the first equilibrium of the intact lattice (before any beam breaks):
+    central-zone strains (``E``, ``nu``) and the nominal strain (``E_nominal``)."""
     nan = float("nan")
     out = {"E": nan, "nu": nan, "E_nominal": nan}
-    if len(curves["step"]) < 2 or "eps_yy_c" not in curves:
+    if first is None or "eps_yy_c" not in first:
         return out
-    k = 1
     if spec.test.kind == "shear":
-        out["G"] = float(curves["stress"][k] / curves["gamma_c"][k])
+        out["G"] = float(first["stress"] / first["gamma_c"])
         return out
     ax, la = info["axis"], info["lateral"]
     if ax not in ("x", "y") or not la:
         return out
-    e_ax = curves[f"eps_{ax}{ax}_c"][k]
-    e_la = curves[f"eps_{la}{la}_c"][k]
-    s = curves["stress"][k]
-    if curves["n_broken"][k] == 0 and e_ax != 0:
+    e_ax, e_la, s = first[f"eps_{ax}{ax}_c"], first[f"eps_{la}{la}_c"], first["stress"]
+    if e_ax != 0:
         out["E"] = float(s / e_ax)
         out["nu"] = float(-e_la / e_ax)
-        out["E_nominal"] = float(s / curves["strain"][k])
+        out["E_nominal"] = float(s / first["strain"])
     return out

@@ -21,8 +21,8 @@ consecutive equilibrium states; ``E_F`` by Rinaldi & Lai (eq. 3.1) between the s
 ``E_mu`` = sum over contacts of ½(F_t^{n+1} + F_t^n) Δδu_s (eq. 3.2);
 ``E_E = E_tot - E_F - E_mu``.
 
-Linear solves: ``scipy.sparse.linalg.splu`` of the free-dof block; without contacts the
-factorization is reused until the next beam removal.
+Linear solves: :class:`qfwall.lattice.linsolve.LowRankSolver` (one ``splu`` of the
+free-dof block, beam removals and contacts as low-rank Woodbury updates).
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
 from qfwall.lattice.beams import BeamNetwork, criterion
+from qfwall.lattice.linsolve import LowRankSolver
 from qfwall.lattice.contact import ContactDetector, ContactSet, contact_forces
 from qfwall.lattice.mesh import Lattice
 
@@ -116,8 +117,9 @@ class Solver:
         self.u = np.zeros(self.ndof)
         self.broken: list[int] = []  # beam indices in the order they broke
         self.version = 0
-        self._lu = None
-        self._lu_version = -1
+        self.ls = LowRankSolver()
+        self._refactor = True
+        self.n_direct = 0
         self._K = self.net.matrix()
         # committed contact history (sorted keys)
         self.c_keys = np.zeros(0, np.int64)
@@ -129,6 +131,7 @@ class Solver:
         self.E_tot = self.E_F = self.E_mu = 0.0
         self.not_converged = 0
         self.debug = False
+        self.elastic: dict | None = None
         self.timers = {"solve": 0.0, "contact": 0.0, "criterion": 0.0, "groups": 0.0}
         self._f_ext = np.zeros(self.ndof)
 
@@ -140,17 +143,23 @@ class Solver:
         on = self.net.intact & (self.net.scale > 0)
         return np.sort(self.L.bi[on] * self.n + self.L.bj[on])
 
-    def _solve(self, K: sp.csr_matrix, r: np.ndarray, free: np.ndarray, reuse: bool):
+    def _solve(self, r: np.ndarray, free: np.ndarray, u: np.ndarray, cs: ContactSet | None):
+        """Predictor solve ``K~ du = r`` on the free dofs (lattice + contact predictor)."""
         t0 = time.perf_counter()
         idx = np.flatnonzero(free)
-        if reuse and self._lu is not None and self._lu_version == self.version:
-            lu = self._lu
-        else:
-            Kff = K[idx][:, idx].tocsc()
-            lu = spla.splu(Kff, permc_spec="COLAMD")
-            if reuse:
-                self._lu, self._lu_version = lu, self.version
-        x = lu.solve(r[idx])
+        ls = self.ls
+        if ls.lu is None or self._refactor or len(idx) != len(ls.idx):
+            ls.refactor(self._K, idx)
+            self._refactor = False
+        contacts = None
+        if cs is not None and len(cs):
+            xc = self.L.centres + u.reshape(-1, 3)[:, :2]
+            contacts = cs.element_matrices(self.mat.E_bar, xc)
+        x = ls.solve(r[idx], contacts)
+        if x is None:  # many contacts: factorize K + K_c directly
+            K = self._K + cs.matrix(self.mat.E_bar, self.ndof, xc)
+            x = spla.splu(K[idx][:, idx].tocsc(), permc_spec="MMD_ATA").solve(r[idx])
+            self.n_direct += 1
         self.timers["solve"] += time.perf_counter() - t0
         return idx, x
 
@@ -194,13 +203,7 @@ class Solver:
             if res_prev is not None and res - res_prev > self.opt.relax_tol:
                 h = max(0.5 * h, self.opt.h_min)
             res_prev = res
-            has_contact = trial is not None and len(trial[0]) > 0
-            if has_contact:
-                xc = self.L.centres + u.reshape(-1, 3)[:, :2]
-                K = self._K + trial[0].matrix(self.mat.E_bar, self.ndof, xc)
-            else:
-                K = self._K
-            idx, x = self._solve(K, r, free, reuse=not has_contact)
+            idx, x = self._solve(r, free, u, trial[0] if trial is not None else None)
             u = u.copy()
             u[idx] += h * x
         raise AssertionError("unreachable")
@@ -208,9 +211,15 @@ class Solver:
     def remove_beam(self, b: int) -> None:
         self.net.intact[b] = False
         self.broken.append(int(b))
+        n_active = int(self.active.sum())
         self._remove_groups()
         self._K = self.net.matrix()
         self.version += 1
+        if self.active.sum() != n_active or self.ls.lu is None:
+            self._refactor = True
+        elif not self._refactor:
+            ke = self.net.ke[b] * self.net.scale[b]
+            self._refactor = not self.ls.remove_beam(self.net.dofs[b], ke)
 
     def _remove_groups(self) -> None:
         """Remove the independent groups that lack sufficient supports (§2.4.3)."""
@@ -262,6 +271,8 @@ class Solver:
                 self.E_tot += 0.5 * float((f_prev + f_ext) @ du)
                 self.E_F += 0.5 * float(u @ (K_prev @ u_prev) - u_prev @ (self._K @ u))
                 u_prev, f_prev, K_prev = u, f_ext, self._K
+                if self.elastic is None:  # first equilibrium, intact lattice: E and nu
+                    self.elastic = self.pb.measure(self, u, f_ext, lam)
                 t0 = time.perf_counter()
                 cand = self.net.intact & self.net.breakable
                 P = criterion(self.L.centres, u.reshape(-1, 3), self.L.bi, self.L.bj,
