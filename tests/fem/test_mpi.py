@@ -42,10 +42,10 @@ def test_same_curve_on_one_and_two_ranks(tmp_path):
     np.testing.assert_array_equal(b1, b2)
     assert e1.std() / e1.mean() > 0.04  # the field is really random
     peak = max(abs(v) for v in c1.values())
-    common = sorted(set(np.round(list(c1), 12)) & set(np.round(list(c2), 12)))
-    assert len(common) >= 0.8 * min(len(c1), len(c2))
     r1 = {round(k, 12): v for k, v in c1.items()}
     r2 = {round(k, 12): v for k, v in c2.items()}
+    common = sorted(set(r1) & set(r2))
+    assert len(common) >= 0.8 * min(len(c1), len(c2))
     for lam in common:
         assert abs(r1[lam] - r2[lam]) <= 1e-6 * peak, (lam, r1[lam], r2[lam])
     assert min(abs(v) for v in c1.values() if v) < 0.05 * peak  # went through the softening

@@ -114,6 +114,9 @@ SCHEMA = {
                                check=non_negative),
         "max_cuts": Key(8, "largest number of successive cuts (halvings) of one step", int,
                         check=non_negative),
+        "max_damage_increment": Key(0.2, "cut a converged step whose largest damage increment "
+                                    "at a point exceeds this; 0 = no limit", float,
+                                    check=in_range(0.0, 1.0)),
         "max_steps": Key(0, "stop after this many steps; 0 = no limit", int, check=non_negative),
         "stop_fraction": Key(0.0, "stop once past the peak when |reaction| < this x peak", float,
                              check=in_range(0.0, 1.0)),

@@ -8,7 +8,9 @@ current increment without crossing a vertex. A converged step is committed (stat
 fields), written (``curves.csv`` row, fields, checkpoint every N steps) and the increment
 grows by ``grow`` when Newton took at most ``fast_iterations``; a failed step is reverted to
 the committed state and retried with half the increment (logged), at most ``max_cuts`` times
-in a row and never below ``min_increment``.
+in a row and never below ``min_increment``. A converged step whose largest damage increment
+exceeds ``max_damage_increment`` is treated as failed too: near a peak a large step can
+converge to a spurious equilibrium (several crack bands) that small steps never reach.
 """
 
 from __future__ import annotations
@@ -169,7 +171,13 @@ class Driver:
                         self.control.target = target
                         res = self.newton.step(lam, self.control)
                     if res.converged:
-                        break
+                        dD = self._damage_increment()
+                        if dD <= lc["max_damage_increment"] or not lc["max_damage_increment"] \
+                                or inc / 2.0 < lc["min_increment"]:
+                            break
+                        res.converged = False
+                        res.reason = (f"damage increment {dD:.3f} > loading.max_damage_increment "
+                                      f"{lc['max_damage_increment']}")
                     self._revert(snap)
                     cuts += 1
                     self.cuts_total += 1
@@ -214,6 +222,12 @@ class Driver:
                  + f" total {total:.3f}; steps {step}, cuts {self.cuts_total}")
         self.timers = {**t, "total": total}
         return self.rows
+
+    def _damage_increment(self) -> float:
+        """Largest damage increment of the trial state over all points and ranks."""
+        q = self.p.state
+        local = float(np.max(q.trial[:, 0] - q.state[:, 0])) if q.n else 0.0
+        return self.comm.allreduce(local, op=MPI.MAX)
 
     def _commit(self) -> None:
         self.p.state.commit()
