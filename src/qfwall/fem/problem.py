@@ -187,7 +187,15 @@ def build_problem(case: dict, md: MeshData, couplings_builder=None) -> Problem:
     import basix.ufl
     nq = dolfinx.fem.functionspace(msh, basix.ufl.quadrature_element(
         msh.basix_cell(), value_shape=(), degree=qdeg)).element.interpolation_points().shape[0]
-    props, elastic, cell_fields = build_materials(md, case["materials"], case["random"]["seed"], nq)
+    err = None
+    try:
+        props, elastic, cell_fields = build_materials(md, case["materials"],
+                                                      case["random"]["seed"], nq)
+    except CaseError as exc:  # e.g. one rank's element too large for G_F: fail on every rank
+        err = str(exc)
+    errors = [e for e in msh.comm.allgather(err) if e]
+    if errors:
+        raise CaseError(errors[0])
     state = QuadratureState(u, qdeg, props, elastic)
     problem_stub = Problem(md, V, u, state, None, cell_fields)  # couplings may read the mesh
     couplings: list[Coupling] = couplings_builder(problem_stub) if couplings_builder else []
