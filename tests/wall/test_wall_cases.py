@@ -1,0 +1,142 @@
+"""The wall demo cases: contents against the spec and the geometry file, elastic stiffness
+convergence with h, a short cycle in CI (energy balance, report), 1 vs 2 ranks."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tomllib
+from argparse import Namespace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+import wall_run  # noqa: E402
+
+from qfwall.cases.config import load_case  # noqa: E402
+from qfwall.cases.report import energy_table, force_of, half_cycles, read_run  # noqa: E402
+from qfwall.cases.report import main as report_main  # noqa: E402
+from qfwall.cases.run import resolve_case  # noqa: E402
+from qfwall.fem.meshes.wall_geometry import load_geometry, wall_layout  # noqa: E402
+
+CASES = ("monotonic", "cyclic", "alternated")
+LEVELS = [1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5]
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_case_file_matches_spec_and_geometry(name):
+    case = resolve_case(load_case(wall_run.DEMOS / f"{name}.toml",
+                                  [f"mesh.geometry='{wall_run.GEOMETRY}'"]))
+    g = load_geometry(case["mesh"]["geometry"])
+    lay = wall_layout(g)
+    # prestress: 4 x 0.5 MN down at the anchor points, held (not x load factor)
+    pf = case["point_forces"]
+    assert len(pf) == 4 and not any(p["loaded"] for p in pf)
+    assert np.allclose(sorted(map(tuple, (p["point"] for p in pf))),
+                       sorted(map(tuple, lay.points["anchors"])))
+    assert np.allclose([p["force"] for p in pf], [[0, -g["anchors"]["force"], 0]] * 4)
+    # horizontal load: 1 MN per unit load factor on the left loading face
+    (t,) = case["tractions"]
+    area = g["top_beam"]["height"] * g["top_beam"]["thickness"]
+    assert t["boundary"] == "loading_left" and t["loaded"]
+    assert np.isclose(t["traction"][0] * area, 1e6) and t["traction"][1:] == [0.0, 0.0]
+    mon = {m["name"]: m for m in case["monitors"]}
+    assert np.allclose(mon["u9_u10"]["point"], lay.points["p9"][0])
+    assert np.allclose(mon["u9_u10"]["point2"], lay.points["p10"][0])
+    assert np.allclose(mon["u8"]["point"], lay.points["p8"][0])
+    assert case["dirichlet"][0]["boundary"] == "clamped"
+    assert case["loading"]["reaction_boundary"] == "clamped"
+    h = case["loading"]["history"]
+    if name == "monotonic":
+        assert h == [0.0, 5.0]
+    elif name == "cyclic":
+        assert h == [0.0] + [x for lv in LEVELS for x in (lv, 0.0)]
+    else:
+        assert h == [0.0] + [x for lv in LEVELS for x in (lv, 0.0, -lv, 0.0)]
+
+
+def _elastic(tmp_path: Path, h: float) -> float:
+    """Secant stiffness F / (u9 - u10) of the elastic wall (web elastic, no rebar)."""
+    d = wall_run.run(wall_run.DEMOS / "monotonic.toml", tmp_path / f"e{h}",
+                     [f"mesh.size={h}", f"mesh.beam_size={h}", "materials.web.elastic=true",
+                      "loading.history=[0.0, 1.0]", "loading.increment=1.0",
+                      "output.fields=false"], drop=("rebar", "wall"))
+    row = d.rows[-1]
+    return -row["reaction"] / row["u9_u10"]
+
+
+def test_elastic_stiffness_converges_with_h(tmp_path):
+    """P1 hexahedra are too stiff: K decreases with h and the differences shrink at an
+    observed order > 1 (Richardson with the in-plane sizes 0.15, 0.075, 0.05 m)."""
+    hs = np.array([0.15, 0.075, 0.05])
+    K = np.array([_elastic(tmp_path, h) for h in hs])
+    assert K[0] > K[1] > K[2] > 0
+    r = (K[0] - K[1]) / (K[1] - K[2])
+    ps = np.linspace(0.3, 4.0, 3701)
+    p = ps[np.argmin(np.abs((hs[0]**ps - hs[1]**ps) / (hs[1]**ps - hs[2]**ps) - r))]
+    assert p > 1.0, (K, p)
+    K_inf = K[2] - (K[1] - K[2]) * hs[2]**p / (hs[1]**p - hs[2]**p)
+    assert abs(K[2] - K_inf) < 0.02 * K_inf, (K, p, K_inf)
+
+
+@pytest.fixture(scope="module")
+def short_cycle(tmp_path_factory):
+    """One load-unload cycle to 0.5 MN at the CI size (the web starts cracking)."""
+    out = tmp_path_factory.mktemp("wall") / "cycle"
+    wall_run.run(wall_run.DEMOS / "cyclic.toml", out,
+                 ["loading.history=[0.0, 0.5, 0.0]", "loading.increment=0.125",
+                  "loading.max_increment=0.125"])
+    return out
+
+
+def test_short_cycle_energy_balance(short_cycle):
+    c, case = read_run(short_cycle)
+    assert {"u9_u10", "reaction", "w_D_total", "w_mu_total", "w_steel_dissipation",
+            "u_loading_left", "u_anchors_y"} <= set(c)
+    # global equilibrium: -sum of clamped x reactions = applied force, to the Newton tolerance
+    # (rtol 1e-3 of the load norms: a few kN)
+    err = np.abs(force_of(c) - 1e6 * c["load_factor"]).max()
+    assert err < 5e3, err
+    assert half_cycles(c["control"]) == [(0, len(c["step"]) - 1)]
+    (row,) = energy_table(c, case)
+    assert row["dissipated_damage"] > 0  # the cycle cracks the web
+    assert row["balance_error"] < 0.01, row
+    # loading branch alone: external work = stored + dissipated within 1 % too
+    i_peak = int(np.argmax(c["load_factor"]))
+    from qfwall.cases.report import external_work, internal_work
+    W, Wi = external_work(c, 0, i_peak, case), internal_work(c, 0, i_peak)
+    assert abs(W - Wi) < 0.01 * W
+
+
+def test_report_writes_figures(short_cycle):
+    assert report_main(Namespace(dir=str(short_cycle), compare=[], loads=[0.5])) == 0
+    for name in ("force_u9_u10.png", "energy.png", "energy.csv", "crack_0.5MN.png",
+                 "rebar_0.5MN.png", "report.txt"):
+        assert (short_cycle / name).stat().st_size > 0, name
+
+
+@pytest.mark.mpi
+def test_monotonic_same_curve_on_two_ranks(tmp_path):
+    """The first steps of the monotonic case (random eps0 keyed by global cell index)."""
+    sets = ["loading.history=[0.0, 0.5]", "loading.increment=0.125",
+            "loading.max_increment=0.125", "output.fields=false"]
+    curves = {}
+    for n in (1, 2):
+        out = tmp_path / f"r{n}"
+        r = subprocess.run(["mpirun", "-n", str(n), sys.executable, wall_run.__file__,
+                            str(wall_run.DEMOS / "monotonic.toml"), str(out), *sets],
+                           capture_output=True, text=True, timeout=900)
+        assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+        curves[n] = read_run(out)[0]
+    a, b = curves[1], curves[2]
+    assert np.array_equal(a["load_factor"], b["load_factor"])
+    for k in ("u9_u10", "w_D_total", "w_ext_total"):
+        scale = np.abs(a[k]).max()
+        assert np.allclose(a[k], b[k], rtol=0, atol=1e-6 * scale), k
+
+
+def test_case_toml_written(short_cycle):
+    case = tomllib.loads((short_cycle / "case.toml").read_text())
+    assert case["mesh"]["kind"] == "wall" and case["mesh"]["size"] == 0.15

@@ -1,0 +1,31 @@
+"""Run a wall case with the wall glue imported (``qfwall run`` does it once
+``qfwall.cases.wall`` is in its module list): in-process from the tests, or
+``[mpirun -n 2] python3 tests/wall/wall_run.py CASE OUT [section.key=value ...]``."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import qfwall.cases.wall  # noqa: F401  (registers [mesh] kind = "wall" and [wall])
+import qfwall.rebar.case  # noqa: F401  (registers [rebar])
+from qfwall.cases.config import load_case
+from qfwall.cases.run import resolve_case, run_case
+
+DEMOS = Path(__file__).resolve().parents[2] / "demos" / "wall"
+GEOMETRY = DEMOS / "geometry.toml"
+
+# the CI setting: the coarsest mesh the bar grid allows (every 0.15 m), coarse beams
+FAST = ["mesh.size=0.15", "mesh.beam_size=0.30", f"mesh.geometry='{GEOMETRY}'",
+        "output.png=false"]
+
+
+def run(case: str | Path, out: Path, sets: list[str] | None = None, drop: tuple = ()):
+    data = load_case(case, FAST + list(sets or []))
+    for key in drop:
+        data.pop(key, None)
+    return run_case(resolve_case(data), Path(out))
+
+
+if __name__ == "__main__":
+    run(sys.argv[1], Path(sys.argv[2]), sys.argv[3:])
