@@ -5,11 +5,13 @@ a real host: the project environment of ``docker/run`` is a chroot (and the imag
 where podman cannot run, so there it skips and says so. Run it on the host, e.g. with any
 Python that has pytest (the test needs no part of the FE stack):
 ``python3 -m pytest tests/docker -m slow -p no:cacheprovider``, or run ``docker/check-image``.
+``QFWALL_CHECK_IMAGE_ARGS`` (shell words) adds options, e.g. ``--main-job CMD`` or ``--patch F``.
 """
 
 from __future__ import annotations
 
 import os
+import shlex
 import shutil
 import subprocess
 from pathlib import Path
@@ -58,7 +60,7 @@ def test_image_builds_and_passes_smoke_checks():
     reason = _cannot_build()
     if reason:
         pytest.skip(reason)
-    r = _run(timeout=3600)
+    r = _run(*shlex.split(os.environ.get("QFWALL_CHECK_IMAGE_ARGS", "")), timeout=3600)
     summary = r.stdout[r.stdout.find("== docker/check-image summary"):]
     assert r.returncode == 0, summary + r.stderr[-3000:]
     for check in ("packages", "doctor", "tests"):
