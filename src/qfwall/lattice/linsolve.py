@@ -40,8 +40,9 @@ def _factor(K: sp.spmatrix):
 class LowRankSolver:
     """Solves with the free-dof block of ``K0 + removed-beam and contact updates``."""
 
-    def __init__(self, max_rank: int = 150):
+    def __init__(self, max_rank: int = 150, direct_below: int = 3000):
         self.max_rank = max_rank
+        self.direct_below = direct_below  # small systems: factorize K (+ K_c) directly
         self.free_key = None
         self.lu = None
         self.n_factor = 0
@@ -50,7 +51,9 @@ class LowRankSolver:
 
     def _reset_updates(self):
         self._zcache: dict[int, np.ndarray] = {}
-        self.Ub = None  # (nf, mb) removed-beam columns
+        self.Ub = None  # removed-beam columns, sparse: rows (mb, 6) free positions, vals (mb, 6)
+        self.Ub_rows = np.zeros((0, 6), np.int64)
+        self.Ub_vals = np.zeros((0, 6))
         self.Zb = None
         self.cb = np.zeros(0)
 
@@ -77,15 +80,21 @@ class LowRankSolver:
     def remove_beam(self, dofs: np.ndarray, ke: np.ndarray) -> bool:
         """Record the removal of a beam (global dofs, element matrix); False = refactor needed."""
         V, c = _lowrank(ke, -1.0)
-        U = self._columns(dofs, V)
-        nz = np.abs(U).sum(axis=0) > 0
-        U, c = U[:, nz], c[nz]
+        p = self.pos[dofs]
+        V = np.where((p >= 0)[:, None], V, 0.0)
+        nz = np.abs(V).sum(axis=0) > 0
+        V, c = V[:, nz], c[nz]
         if len(c) == 0:
             return True
         if len(self.cb) + len(c) > self.max_rank:
             return False
+        rows = np.where(p >= 0, p, 0)
+        U = np.zeros((len(self.idx), len(c)))
+        np.add.at(U, rows, V)
         Z = self.lu.solve(U)
-        self.Ub = U if self.Ub is None else np.hstack((self.Ub, U))
+        self.Ub = True
+        self.Ub_rows = np.vstack((self.Ub_rows, np.repeat(rows[None, :], len(c), axis=0)))
+        self.Ub_vals = np.vstack((self.Ub_vals, V.T))
         self.Zb = Z if self.Zb is None else np.hstack((self.Zb, Z))
         self.cb = np.concatenate((self.cb, c))
         return True
@@ -111,38 +120,36 @@ class LowRankSolver:
         has_c = contacts is not None and len(contacts[0]) > 0
         if not (has_b or has_c):
             return y
-        blocks_U, blocks_Z, mb = [], [], 0
-        if has_b:
-            blocks_U.append(self.Ub)
-            blocks_Z.append(self.Zb)
-            mb = len(self.cb)
+        mb = len(self.cb) if has_b else 0
+        D = np.zeros(0, np.int64)
         if has_c:
             dofs, ke = contacts
             p = self.pos[dofs]  # (k, 6) free positions, -1 = prescribed
             D = np.unique(p[p >= 0])
             if len(D) > 2 * self.max_rank:
                 return None
-            loc = np.searchsorted(D, np.where(p >= 0, p, D[0]))
-            M = np.zeros((len(D), len(D)))
             ok = p >= 0
-            for q in range(len(dofs)):
-                o = ok[q]
-                li = loc[q][o]
-                M[np.ix_(li, li)] += ke[q][np.ix_(o, o)]
+            loc = np.searchsorted(D, np.where(ok, p, D[0]))
+            M = np.zeros((len(D), len(D)))
+            w = ke * (ok[:, :, None] & ok[:, None, :])
+            np.add.at(M, (loc[:, :, None], loc[:, None, :]), w)
             ZD = self._dof_columns(D)
-            UD = np.zeros((len(self.idx), len(D)))
-            UD[D, np.arange(len(D))] = 1.0
-            blocks_U.append(UD)
-            blocks_Z.append(ZD)
-        U = np.hstack(blocks_U)
-        Z = np.hstack(blocks_Z)
-        m = U.shape[1]
+        Z = np.hstack(([self.Zb] if has_b else []) + ([ZD] if has_c else []))
+        m = Z.shape[1]
+        # U^T Z and U^T y by gathering rows: U is sparse (6 entries per beam column, unit
+        # columns for the contact dofs)
+        UtZ = np.empty((m, m))
+        Uty = np.empty(m)
+        if has_b:
+            UtZ[:mb] = np.einsum("ak,akm->am", self.Ub_vals, Z[self.Ub_rows])
+            Uty[:mb] = np.einsum("ak,ak->a", self.Ub_vals, y[self.Ub_rows])
+        if has_c:
+            UtZ[mb:] = Z[D]
+            Uty[mb:] = y[D]
         C = np.zeros((m, m))
         if has_b:
-            C[:mb, :mb] = np.diag(self.cb)
+            C[np.arange(mb), np.arange(mb)] = self.cb
         if has_c:
             C[mb:, mb:] = M
-        UtZ = U.T @ Z
-        Uty = U.T @ y
         w = np.linalg.solve(np.eye(m) + C @ UtZ, C @ Uty)
         return y - Z @ w

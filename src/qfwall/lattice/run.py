@@ -116,3 +116,17 @@ def _elastic(first: dict | None, info: dict, spec: TestSpec) -> dict:
         out["nu"] = float(-e_la / e_ax)
         out["E_nominal"] = float(s / first["strain"])
     return out
+
+
+def elastic_properties(spec: TestSpec | dict, seed: int) -> dict:
+    """E, ν (central zone) and E_nominal of the intact lattice: one linear step of the
+    test with no beam allowed to break (``solver.max_removals = 0``)."""
+    spec = spec if isinstance(spec, TestSpec) else from_dict(spec)
+    spec.loading.path = [0.0, 1e-6]
+    spec.loading.increment = 1e-6
+    spec.solver.max_removals = 0
+    lattice = make_lattice(spec, seed)
+    problem = build(lattice, spec)
+    solver = Solver(lattice, spec.material, problem, realization_seeds(seed)[1], spec.solver)
+    solver.run()
+    return _elastic(solver.elastic, problem.info, spec)

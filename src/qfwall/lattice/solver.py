@@ -73,7 +73,7 @@ class SolverOptions:
 
 COLUMNS = (
     "step", "E_tot", "E_F", "E_mu", "E_E", "n_broken", "n_contacts", "closed_ratio",
-    "n_removed_particles", "iterations", "residual",
+    "n_removed_particles", "iterations", "residual", "E_beams",
 )
 
 
@@ -148,18 +148,21 @@ class Solver:
         t0 = time.perf_counter()
         idx = np.flatnonzero(free)
         ls = self.ls
+        small = len(idx) < ls.direct_below
         if ls.lu is None or self._refactor or len(idx) != len(ls.idx):
             ls.refactor(self._K, idx)
             self._refactor = False
-        contacts = None
+        x = None
         if cs is not None and len(cs):
             xc = self.L.centres + u.reshape(-1, 3)[:, :2]
-            contacts = cs.element_matrices(self.mat.E_bar, xc)
-        x = ls.solve(r[idx], contacts)
-        if x is None:  # many contacts: factorize K + K_c directly
-            K = self._K + cs.matrix(self.mat.E_bar, self.ndof, xc)
-            x = spla.splu(K[idx][:, idx].tocsc(), permc_spec="MMD_ATA").solve(r[idx])
-            self.n_direct += 1
+            if not small:
+                x = ls.solve(r[idx], cs.element_matrices(self.mat.E_bar, xc))
+            if x is None:  # small system or many contacts: factorize K + K_c directly
+                K = self._K + cs.matrix(self.mat.E_bar, self.ndof, xc)
+                x = spla.splu(K[idx][:, idx].tocsc(), permc_spec="MMD_ATA").solve(r[idx])
+                self.n_direct += 1
+        else:
+            x = ls.solve(r[idx])
         self.timers["solve"] += time.perf_counter() - t0
         return idx, x
 
@@ -216,6 +219,8 @@ class Solver:
         self._K = self.net.matrix()
         self.version += 1
         if self.active.sum() != n_active or self.ls.lu is None:
+            self._refactor = True
+        elif len(self.ls.idx) < self.ls.direct_below:  # small: refactorizing is cheaper
             self._refactor = True
         elif not self._refactor:
             ke = self.net.ke[b] * self.net.scale[b]
@@ -318,6 +323,7 @@ class Solver:
             "closed_ratio": closed / nb if nb else 0.0,
             "n_removed_particles": int((~self.active).sum()),
             "iterations": iters, "residual": res,
+            "E_beams": self.net.energy(self.u),
         }
         row.update(self.pb.measure(self, self.u, f_ext, lam))
         return row
