@@ -98,6 +98,9 @@ SCHEMA = {
         "unload_ratio": Key(-1.0, "unloading end / unloading start strain", float,
                             check=in_range(-5.0, 1.0, hi_open=True)),
         "increment": Key(5e-6, "strain increment of the lattice cycles", float, check=positive),
+        "size": Key(0.0, "side (m) of the square specimen of the cycles; 0 = the lattice's "
+                    "(a smaller one is cheaper; E_mu is compared per its volume)", float,
+                    check=non_negative),
         "rotation_alpha": Key(0.0, "rotation perturbation alpha of eq. 3.4 in the lattice cycle",
                               float, check=non_negative),
         "passes": Key(2, "alpha0 <-> mu0 passes (friction changes the continuum closure)", int,
@@ -127,6 +130,8 @@ SCHEMA = {
         "increment": Key(1e-5, "strain increment of the lattice shear / compression tests",
                          float, check=positive),
         "contact": Key(True, "lattice contact in the shear / compression tests", bool),
+        "size": Key(0.0, "side (m) of the square specimen of the shear / compression tests; "
+                    "0 = the lattice's", float, check=non_negative),
         "k_p": Key(0.0, "support adhesion of the compression test (§4.4.1: 0)", float,
                    check=in_range(0.0, 1.0)),
     },
@@ -211,7 +216,9 @@ def run_identify(case: dict, out: Path, log=print) -> dict:
             "lattice": {"set": lat["set"], "width": lat["width"], "height": lat["height"],
                         "l_p": lat["l_p"],
                         "particles_across": int(round(min(lat["width"], lat["height"])
-                                                      / lat["l_p"]))},
+                                                      / lat["l_p"])),
+                        "cycle_size": case["cracks"]["size"] or lat["width"],
+                        "peak_size": case["k0"]["size"] or lat["width"]},
             "elapsed_lattice": t1 - t0, "elapsed_identify": t2 - t1,
             "lattice_timers": data.meta.get("timers", {}), "E_lattice": data.meta["E_lattice"]}
     report_dir = out / "report"

@@ -54,13 +54,14 @@ class TensionRun:
 class CycleRun:
     """A lattice load-unload-reload through the axial strain ``turning`` points (mean over
     realizations): per step ``strain``, ``stress``, ``closed`` (closed-crack proportion =
-    contacts / broken beams, §4.5.2) and ``E_mu`` (J)."""
+    contacts / broken beams, §4.5.2) and ``E_mu`` (J) of a specimen of ``volume``."""
 
     turning: list
     strain: np.ndarray
     stress: np.ndarray
     closed: np.ndarray
     E_mu: np.ndarray
+    volume: float | None = None  #: specimen volume of the cycle (m^3); None = the tension's
 
     def eps_f_max(self, E: float) -> float:
         """Crack strain ``eps - sigma/E`` where unloading starts."""
@@ -285,6 +286,9 @@ def _cracks(data, base, E, values, opt, inv, curves, log) -> None:
     x, p = cyc.unloading()
     direct = fit_alpha0(x, p)
     target = float(cyc.E_mu[-1])
+    if cyc.volume is not None:  # the continuum point stands for the cycle's specimen
+        sp = Specimen(length=sp.length, width=cyc.volume / (sp.length * sp.thickness),
+                      thickness=sp.thickness)
     friction, mu0 = False, 0.0
     for k in range(opt.crack_passes):
         p_cl = C.with_params(base, closure=True, friction=friction, mu0=mu0)

@@ -32,11 +32,15 @@ class Campaign:
     workers: int = 1
 
     def spec(self, kind: str, path: list, increment: float, contact: bool | None = None,
-             **test) -> dict:
+             size: float = 0.0, **test) -> dict:
+        """``size`` > 0: a ``size`` x ``size`` specimen instead of the campaign's."""
         solver = dict(self.solver)
         if contact is not None:
             solver["contact"] = bool(contact)
-        return {"material": dict(self.material), "specimen": dict(self.specimen),
+        specimen = dict(self.specimen)
+        if size > 0:
+            specimen.update(width=float(size), height=float(size))
+        return {"material": dict(self.material), "specimen": specimen,
                 "solver": solver, "test": {"kind": kind, **test},
                 "loading": {"path": [float(x) for x in path], "increment": float(increment)}}
 
@@ -76,7 +80,7 @@ def tension_runs(results: list[dict]) -> list[TensionRun]:
     return out
 
 
-def cycle_run(results: list[dict], turning: list) -> CycleRun:
+def cycle_run(results: list[dict], turning: list, volume: float | None = None) -> CycleRun:
     """Mean over realizations (same path, so same steps) of one load-unload-reload; the
     closed-crack proportion is the ratio of the mean contacts to the mean broken beams."""
     n = min(len(r["curves"]["strain"]) for r in results)
@@ -86,7 +90,8 @@ def cycle_run(results: list[dict], turning: list) -> CycleRun:
 
     broken = mean("n_broken")
     closed = np.where(broken > 0, mean("n_contacts") / np.maximum(broken, 1e-300), 0.0)
-    return CycleRun(list(turning), mean("strain"), mean("stress"), closed, mean("E_mu"))
+    return CycleRun(list(turning), mean("strain"), mean("stress"), closed, mean("E_mu"),
+                    volume=volume)
 
 
 def peak_run(results: list[dict]) -> PeakRun:
@@ -132,21 +137,24 @@ def collect(camp: Campaign, cfg: dict, formulation: str, log: Callable = print) 
         e_u = strains_at_levels(tension, E_l, cr["levels"])
         for k, e in enumerate(e_u):
             turning = [e, cr["unload_ratio"] * e, e]
-            spec = camp.spec("cyclic", [0.0, *turning], cr["increment"],
+            spec = camp.spec("cyclic", [0.0, *turning], cr["increment"], size=cr["size"],
                              rotation_alpha=cr["rotation_alpha"])
             runs = run_many(camp, spec, cc["cycle_realizations"], offset=1000 * (k + 1))
-            data.cycles.append(cycle_run(runs, turning))
+            sp = spec["specimen"]
+            vol = sp["width"] * sp["height"] * camp.geometry().thickness
+            data.cycles.append(cycle_run(runs, turning, vol))
             log(f"lattice cycle {k + 1}: unloading at strain {e:.3g} "
                 f"(level {cr['levels'][k]:.3g}), E_mu = {data.cycles[-1].E_mu[-1]:.4g} J")
         data.meta["timers"]["cycles"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     if formulation == "consolidation" or ck["both_tests"]:
-        spec = camp.spec("shear", [0.0, ck["shear_gamma_max"]], ck["increment"],
+        spec = camp.spec("shear", [0.0, ck["shear_gamma_max"]], ck["increment"], size=ck["size"],
                          contact=camp.solver.get("contact", True) and ck["contact"])
         data.shear = peak_run(run_many(camp, spec, cc["peak_realizations"], offset=10_000))
         log(f"lattice simple shear: peak {data.shear.peak:.4g} Pa")
     if formulation == "dissipation" or ck["both_tests"]:
         spec = camp.spec("compression", [0.0, ck["compression_strain_min"]], ck["increment"],
+                         size=ck["size"],
                          contact=camp.solver.get("contact", True) and ck["contact"], k_p=ck["k_p"])
         data.compression = peak_run(run_many(camp, spec, cc["peak_realizations"],
                                              offset=20_000))

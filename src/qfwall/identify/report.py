@@ -103,7 +103,10 @@ def write_report(res: Identification, out: Path, meta: dict) -> Path:
           f"**{meta.get('realizations', '?')} realizations** of the tension test on a "
           f"{meta_l.get('width', '?')} x {meta_l.get('height', '?')} m specimen "
           f"(l_p = {meta_l.get('l_p', '?')} m, {meta_l.get('particles_across', '?')} particles "
-          f"across; thesis: 200 realizations, 50 particles across). "
+          f"across; thesis: 200 realizations, 50 particles across); "
+          f"{meta.get('cycle_realizations', '?')} realization(s) per load-unload cycle on a "
+          f"{meta_l.get('cycle_size', '?')} m square, {meta.get('peak_realizations', '?')} per "
+          f"shear / compression test on a {meta_l.get('peak_size', '?')} m square. "
           f"Run time of the chain: **{meta.get('elapsed', float('nan')):.1f} s** "
           f"(lattice {meta.get('elapsed_lattice', float('nan')):.1f} s, identification "
           f"{meta.get('elapsed_identify', float('nan')):.1f} s).", ""]
