@@ -1,0 +1,65 @@
+"""Lattice benchmarks (issue 5): one tension test and a campaign, figures printed.
+
+    docker/run python3 benchmarks/lattice.py [--lp 0.002] [--eps 3e-3] [--increment 2e-6]
+        [--campaign N] [--campaign-lp 0.002] [--workers 2]
+
+1. one uniaxial tension test of the 0.1 m square (Grégoire set, 50 x 50 = 2500 particles
+   at l_p = 2 mm) to eps = 3e-3 (goal <= 20 s);
+2. a campaign of N realizations on ``--workers`` processes, timed, and the time of the
+   thesis' 200 realizations extrapolated linearly from it (goal <= 1 h on 2 cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from qfwall.lattice.campaign import run_campaign
+from qfwall.lattice.run import run_test
+
+
+def tension(lp: float, eps: float, inc: float) -> dict:
+    return {"specimen": {"l_p": lp}, "loading": {"path": [0.0, eps], "increment": inc}}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--lp", type=float, default=0.002)
+    ap.add_argument("--eps", type=float, default=3e-3)
+    ap.add_argument("--increment", type=float, default=2e-6)
+    ap.add_argument("--campaign", type=int, default=4)
+    ap.add_argument("--campaign-lp", type=float, default=0.002)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--skip-single", action="store_true")
+    a = ap.parse_args()
+    run_test(tension(0.02, 1e-4, 1e-5), 0)  # compile the Numba kernels (cached)
+    if not a.skip_single:
+        t0 = time.perf_counter()
+        r = run_test(tension(a.lp, a.eps, a.increment), 0)
+        wall = time.perf_counter() - t0
+        sc = r.scalars
+        print(f"single tension: {sc['n_particles']} particles, {sc['n_beams']} beams, "
+              f"{len(r.curves['step']) - 1} steps to eps = {a.eps:g}: {wall:.1f} s wall "
+              f"(goal <= 20 s)")
+        print(f"  timers: " + ", ".join(f"{k} {v:.1f} s" for k, v in r.timers.items()))
+        print(f"  broken beams {sc['n_broken']}, max contacts {r.curves['n_contacts'].max()}, "
+              f"not converged steps {sc['not_converged']}")
+        print(f"  E = {sc['E'] / 1e9:.2f} GPa, nu = {sc['nu']:.3f} (thesis 37 GPa, 0.21), "
+              f"E_nominal = {sc['E_nominal'] / 1e9:.2f} GPa")
+        print(f"  peak {sc['peak'] / 1e6:.3f} MPa at eps {sc['x_at_peak']:.3g}, "
+              f"E_E0 = {sc['E_E0']:.3f} J (thesis 2.023), E_F0 = {sc['E_F0']:.3f} J "
+              f"(thesis 5.683)")
+    if a.campaign > 0:
+        t0 = time.perf_counter()
+        c = run_campaign(tension(a.campaign_lp, a.eps, a.increment), a.campaign, 100,
+                         a.workers, None, "process", log=lambda s: print("  " + s))
+        wall = time.perf_counter() - t0
+        print(f"campaign: {a.campaign} realizations on {a.workers} workers: {wall:.1f} s wall; "
+              f"extrapolated 200 realizations: {200 * wall / a.campaign / 60:.1f} min "
+              f"(goal <= 60 min)")
+        for k in ("E", "nu", "E_E0", "E_F0", "peak"):
+            print(f"  {k}: mean {c.mean[k]:.4g}, cv {c.cv[k]:.3g}")
+
+
+if __name__ == "__main__":
+    main()
