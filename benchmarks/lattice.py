@@ -41,7 +41,7 @@ def main() -> None:
         print(f"single tension: {sc['n_particles']} particles, {sc['n_beams']} beams, "
               f"{len(r.curves['step']) - 1} steps to eps = {a.eps:g}: {wall:.1f} s wall "
               f"(goal <= 20 s)")
-        print(f"  timers: " + ", ".join(f"{k} {v:.1f} s" for k, v in r.timers.items()))
+        print("  timers: " + ", ".join(f"{k} {v:.1f} s" for k, v in r.timers.items()))
         print(f"  broken beams {sc['n_broken']}, max contacts {r.curves['n_contacts'].max()}, "
               f"not converged steps {sc['not_converged']}")
         print(f"  E = {sc['E'] / 1e9:.2f} GPa, nu = {sc['nu']:.3f} (thesis 37 GPa, 0.21), "

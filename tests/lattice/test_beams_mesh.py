@@ -26,7 +26,8 @@ def test_rigid_body_motions_give_no_force(angle):
 
 @pytest.mark.parametrize("angle", [0.0, 0.7, -2.5])
 def test_cantilever_closed_form(angle):
-    """End i clamped, force P at end j: axial P L/(EA), deflection P L^3/(3EI), slope P L^2/(2EI)."""
+    """End i clamped, force P at end j: axial P L/(EA), deflection P L^3/(3EI),
+    slope P L^2/(2EI)."""
     L, E = 0.003, 46e9
     X, ke, A, I = _one_beam(angle, L=L, E=E)
     c, s = np.cos(angle), np.sin(angle)

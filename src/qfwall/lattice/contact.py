@@ -23,7 +23,6 @@ import numba
 import numpy as np
 import scipy.sparse as sp
 
-
 _BUF = 40  # vertex buffer of the clipped polygon (<= n + m vertices)
 
 
@@ -365,7 +364,7 @@ class ContactDetector:
         self.area_tol = area_tol_rel * lattice.l_p**2
 
     def detect(self, u: np.ndarray, active: np.ndarray, bonded_keys: np.ndarray) -> ContactSet:
-        """Contacts at displacements ``u`` (n, 3); ``bonded_keys`` sorted ``i*n+j`` of intact beams."""
+        """Contacts at ``u`` (n, 3); ``bonded_keys``: sorted ``i*n+j`` of the intact beams."""
         Xc = self.X + u[:, :2]
         pi, pj = broad_phase(Xc, self.radius, active, self.cell)
         if len(pi) and len(bonded_keys):

@@ -36,8 +36,8 @@ import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
 from qfwall.lattice.beams import BeamNetwork, criterion
-from qfwall.lattice.linsolve import LowRankSolver
 from qfwall.lattice.contact import ContactDetector, ContactSet, contact_forces
+from qfwall.lattice.linsolve import LowRankSolver
 from qfwall.lattice.mesh import Lattice
 
 

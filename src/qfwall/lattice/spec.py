@@ -133,7 +133,8 @@ def from_dict(data: dict | None = None) -> TestSpec:
         bad = sorted(set(given) - valid)
         if bad:
             raise ValueError(
-                f"unknown key {name}.{bad[0]} = {given[bad[0]]!r}; valid: {', '.join(sorted(valid))}"
+                f"unknown key {name}.{bad[0]} = {given[bad[0]]!r}; "
+                f"valid: {', '.join(sorted(valid))}"
             )
         parts[name] = cls(**given)
     spec = TestSpec(**parts)
