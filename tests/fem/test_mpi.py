@@ -18,15 +18,18 @@ RANDOM = ["--set", "materials.concrete.eps0_law=normal", "--set", "materials.con
           "--set", "random.seed=7", "--set", "output.png=false", "--set", "mesh.size=0.02"]
 
 
-def _run(out, nranks: int):
-    cmd = [sys.executable, "-m", "qfwall", "run", str(DEMO), "--out", str(out), *RANDOM]
+def _run(out, nranks: int, extra=(), read: bool = True):
+    cmd = [sys.executable, "-m", "qfwall", "run", str(DEMO), "--out", str(out), *RANDOM, *extra]
     if nranks > 1:
         cmd = [shutil.which("mpirun"), "-n", str(nranks), *cmd]
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    if not read:
+        return None
     with open(out / "curves.csv", newline="") as f:
         rows = list(csv.DictReader(f))
-    with h5py.File(out / "fields.h5", "r") as f:
+    h5 = sorted(out.glob("fields*.h5"))[0]  # fields.h5 (restart writes fields_from_stepN)
+    with h5py.File(h5, "r") as f:
         t = sorted(f["Function/eps0"].keys(), key=float)[0]
         eps0 = np.sort(f[f"Function/eps0/{t}"][:].ravel())
         B0 = np.sort(f[f"Function/B0/{t}"][:].ravel())
@@ -35,8 +38,13 @@ def _run(out, nranks: int):
 
 @pytest.mark.mpi
 def test_same_curve_on_one_and_two_ranks(tmp_path):
+    """Random eps0 and B0 fields; the 2-rank run also exercises restart under MPI."""
     c1, e1, b1 = _run(tmp_path / "r1", 1)
-    c2, e2, b2 = _run(tmp_path / "r2", 2)
+    # the 2-rank run is interrupted after 12 steps and restarted from its step-10 checkpoint
+    stop = ["--set", "loading.max_steps=12", "--set", "output.checkpoint_every=5"]
+    _run(tmp_path / "r2", 2, stop, read=False)
+    c2, e2, b2 = _run(tmp_path / "r2", 2, ["--restart", "--set", "output.checkpoint_every=5"])
+    assert "restart from checkpoint at step 10" in (tmp_path / "r2" / "log.txt").read_text()
     # the random fields are the same cell values (outputs are ordered differently per rank)
     np.testing.assert_array_equal(e1, e2)
     np.testing.assert_array_equal(b1, b2)
