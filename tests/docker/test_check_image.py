@@ -27,12 +27,15 @@ def _cannot_build() -> str | None:
     if Path("/.qfwall-packages").exists():
         return ("inside the docker/run chroot (the project environment): podman cannot run "
                 "nested here; run docker/check-image (or this test with -m slow) on the host")
-    if Path("/run/.containerenv").exists() or Path("/.dockerenv").exists():
-        return "inside a container: podman cannot build nested images here"
     if os.geteuid() != 0:
         return "not root: podman build --isolation chroot and mmdebstrap need root"
-    if shutil.which("podman") is None and shutil.which("apt-get") is None:
-        return "no podman and no apt-get to install it"
+    if shutil.which("podman") is None:
+        if shutil.which("apt-get") is None:
+            return "no podman and no apt-get to install it"
+    else:  # /.dockerenv alone proves nothing: this sandbox is a container where podman works
+        r = subprocess.run(["podman", "info"], capture_output=True, text=True, timeout=60)
+        if r.returncode != 0:
+            return f"podman does not work here: {r.stderr.strip()[-300:]}"
     if shutil.which("git") is None:
         return "no git (the build context is git archive HEAD)"
     return None
