@@ -137,9 +137,42 @@ class BeamNetwork:
         return np.where(self.intact, self.scale, 0.0)
 
     def matrix(self) -> sp.csr_matrix:
-        w = self.weights()
-        data = (self.ke * w[:, None, None]).ravel()
-        return sp.csr_matrix((data, (self.rows, self.cols)), shape=(self.ndof, self.ndof))
+        """Lattice matrix of the intact beams; built once, then updated in place by
+        :meth:`drop` (O(36) per beam instead of a re-assembly)."""
+        if getattr(self, "_K", None) is None:
+            w = self.weights()
+            data = (self.ke * w[:, None, None]).ravel()
+            K = sp.csr_matrix((data, (self.rows, self.cols)), shape=(self.ndof, self.ndof))
+            K.sum_duplicates()
+            K.sort_indices()
+            row_of = np.repeat(np.arange(self.ndof), np.diff(K.indptr))
+            keys = row_of * self.ndof + K.indices
+            self._pos = np.searchsorted(keys, self.rows * self.ndof + self.cols).reshape(-1, 36)
+            self._K = K
+        return self._K
+
+    def drop(self, beams: np.ndarray) -> list[tuple[int, float]]:
+        """Remove intact beams from the matrix; returns the (beam, weight) pairs removed."""
+        K = self.matrix()
+        out = []
+        for b in np.asarray(beams, np.int64).tolist():
+            if not self.intact[b]:
+                continue
+            w = self.scale[b]
+            self.intact[b] = False
+            if w != 0.0:
+                K.data[self._pos[b]] -= w * self.ke[b].ravel()
+            out.append((b, w))
+        return out
+
+    def pair_energy(self, dropped: list, u_new: np.ndarray, u_old: np.ndarray) -> float:
+        """``sum_b w_b u_new_b . ke_b . u_old_b`` over dropped beams (eq. 3.1 increment)."""
+        if not dropped:
+            return 0.0
+        b = np.array([d[0] for d in dropped])
+        w = np.array([d[1] for d in dropped])
+        d = self.dofs[b]
+        return float(np.einsum("b,bi,bij,bj->", w, u_new[d], self.ke[b], u_old[d]))
 
     def element_forces(self, u: np.ndarray, which: np.ndarray) -> np.ndarray:
         """Global end forces of beams ``which`` (k, 6) for displacements ``u`` (ndof,)."""

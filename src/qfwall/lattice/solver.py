@@ -104,6 +104,7 @@ class Solver:
         self.net.scale = problem.scale.astype(float).copy()
         self.net.breakable = problem.breakable.astype(bool).copy()
         self.net.intact = self.net.scale > 0
+        self._dropped: list = []
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         w = rng.weibull(material.k, lattice.nb)
         self.eps_cr = material.lambda_eps * w
@@ -212,11 +213,10 @@ class Solver:
         raise AssertionError("unreachable")
 
     def remove_beam(self, b: int) -> None:
-        self.net.intact[b] = False
+        self._dropped += self.net.drop(np.array([b]))
         self.broken.append(int(b))
         n_active = int(self.active.sum())
         self._remove_groups()
-        self._K = self.net.matrix()
         self.version += 1
         if self.active.sum() != n_active or self.ls.lu is None:
             self._refactor = True
@@ -241,7 +241,8 @@ class Solver:
         drop = ~ok[lab] & self.active
         if drop.any():
             self.active[drop] = False
-            self.net.intact[drop[self.L.bi] | drop[self.L.bj]] = False
+            self._dropped += self.net.drop(
+                np.flatnonzero(self.net.intact & (drop[self.L.bi] | drop[self.L.bj])))
             dofs = np.repeat(drop, 3)
             keep = ~dofs[self.fixed_index]
             self.fixed[dofs] = False
@@ -258,7 +259,7 @@ class Solver:
         rows = []
         u_prev = self.u.copy()
         f_prev = np.zeros(self.ndof)
-        K_prev = self._K
+        self._dropped = []
         rows.append(self._record(0, pb.path[0], 0, 0.0, np.zeros(self.ndof)))
         for step in range(1, len(pb.path)):
             lam = pb.path[step]
@@ -274,8 +275,11 @@ class Solver:
                 f_ext = np.where(free, F_ext, f_int)
                 du = np.where(np.repeat(self.active, 3), u - u_prev, 0.0)
                 self.E_tot += 0.5 * float((f_prev + f_ext) @ du)
-                self.E_F += 0.5 * float(u @ (K_prev @ u_prev) - u_prev @ (self._K @ u))
-                u_prev, f_prev, K_prev = u, f_ext, self._K
+                # eq. 3.1: 1/2 (u K_prev u_prev - u_prev K u) = 1/2 u (K_prev - K) u_prev, as
+                # K is symmetric: only the beams dropped since the previous state contribute
+                self.E_F += 0.5 * self.net.pair_energy(self._dropped, u, u_prev)
+                self._dropped = []
+                u_prev, f_prev = u, f_ext
                 if self.elastic is None:  # first equilibrium, intact lattice: E and nu
                     self.elastic = self.pb.measure(self, u, f_ext, lam)
                 t0 = time.perf_counter()
