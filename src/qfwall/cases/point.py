@@ -108,7 +108,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", help="output folder")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a case key, e.g. --set loading.steps=20")
-    parser.add_argument("--help-keys", action="store_true", help="list the case keys")
+    parser.add_argument("--help-keys", "--keys", dest="help_keys", action="store_true",
+                        help="list the case keys")
 
 
 def _material_params(mat: dict, raw: dict) -> MaterialParams:

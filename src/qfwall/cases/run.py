@@ -193,7 +193,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="override a key of the case file (repeatable)")
     parser.add_argument("--restart", action="store_true",
                         help="resume from the last checkpoint in --out")
-    parser.add_argument("--keys", action="store_true", help="print every case key and exit")
+    parser.add_argument("--keys", "--help-keys", dest="keys", action="store_true",
+                        help="print every case key and exit")
 
 
 def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
