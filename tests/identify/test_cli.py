@@ -87,3 +87,19 @@ def test_bad_keys_are_named(tmp_path, capsys):
         cli(["identify", str(DEMO), "--out", str(tmp_path), "--set", "damage.h=0.1"])
     assert cli(["identify", "--keys"]) == 0
     assert "campaign.realizations" in capsys.readouterr().out
+
+
+def test_reuse_lattice_records(run, tmp_path):
+    """--lattice-from re-identifies from the saved records: the energy equivalences give
+    the same values, another h_c gives B0 of eq. 5.6 at that size."""
+    args = ["identify", str(DEMO), "--out", str(tmp_path), "--lattice-from", str(run)]
+    for s in FAST + ["damage.h_c=0.008", "mu0.points=4", "k0.points=3", "cracks.passes=1"]:
+        args += ["--set", s]
+    assert cli(args) == 0
+    a = tomllib.loads((run / "parameters.toml").read_text())
+    b = tomllib.loads((tmp_path / "parameters.toml").read_text())
+    assert b["material"]["eps0"] == a["material"]["eps0"]
+    assert b["damage"]["G_F"] == a["damage"]["G_F"]
+    assert b["damage"]["B0"]["h_c"] == 0.008
+    # B0 = 2h/(G_F - Y0 h) per realization: smaller h, smaller B0 for the same energies
+    assert b["damage"]["B0_at_h_c"] < a["damage"]["B0_at_h_c"]

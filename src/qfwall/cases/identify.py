@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import pickle
 import time
 from pathlib import Path
 
@@ -148,6 +149,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                         help="override a key of the case file (repeatable)")
     parser.add_argument("--keys", action="store_true", help="print every case key and exit")
+    parser.add_argument("--lattice-from", metavar="DIR",
+                        help="reuse the lattice records (lattice_data.pkl) of an earlier run "
+                        "in DIR instead of running the campaigns")
 
 
 def campaign_of(case: dict):
@@ -195,8 +199,9 @@ def _jsonable(x):
     return x
 
 
-def run_identify(case: dict, out: Path, log=print) -> dict:
-    """The whole chain on a resolved case; returns the parameter document."""
+def run_identify(case: dict, out: Path, log=print, lattice_from: Path | None = None) -> dict:
+    """The whole chain on a resolved case; returns the parameter document. The lattice
+    records are saved as ``out/lattice_data.pkl``; ``lattice_from`` reuses such a file."""
     from qfwall.identify.chain import identify
     from qfwall.identify.lattice_runs import collect
     from qfwall.identify.paramfile import write_parameters
@@ -205,7 +210,17 @@ def run_identify(case: dict, out: Path, log=print) -> dict:
     t0 = time.perf_counter()
     camp = campaign_of(case)
     opt = chain_options(case)
-    data = collect(camp, case, opt.formulation, log)
+    if lattice_from is not None:
+        src = Path(lattice_from) / "lattice_data.pkl"
+        if not src.is_file():
+            raise CaseError(f"--lattice-from {str(lattice_from)!r}: no lattice_data.pkl there")
+        with open(src, "rb") as fh:
+            data = pickle.load(fh)
+        log(f"lattice records read from {src} (campaign settings of that run apply)")
+    else:
+        data = collect(camp, case, opt.formulation, log)
+    with open(out / "lattice_data.pkl", "wb") as fh:
+        pickle.dump(data, fh)
     t1 = time.perf_counter()
     res = identify(data, opt, log)
     t2 = time.perf_counter()
@@ -253,7 +268,7 @@ def main(args: argparse.Namespace) -> int:
     out = prepare_out(args.out, case)
     log = RunLog(out)
     try:
-        run_identify(case, out, log)
+        run_identify(case, out, log, args.lattice_from)
     finally:
         log.close()
     return 0

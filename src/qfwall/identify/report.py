@@ -72,7 +72,12 @@ def _explain(res: Identification, meta: dict) -> dict[str, str]:
                 "restores the full stiffness in compression and half of it at zero crack trace, "
                 "so neither test has a peak)."
                 + ("" if k is None or k.bracketed else " Here the lattice peak is outside the "
-                   "continuum's range over the scanned k0: the closest k0 is reported."))
+                   "continuum's range over the scanned k0: the closest k0 is reported.")
+                + ("" if k is None or k.response is None else
+                   f" Over k0 in [{k.grid[0]:.3g}, {k.grid[-1]:.3g}] the continuum "
+                   f"{k.extra.get('test', '')} peak spans {k.response.min() / 1e6:.3g}-"
+                   f"{k.response.max() / 1e6:.3g} MPa against the lattice's "
+                   f"{k.target / 1e6:.3g} MPa."))
     return ex
 
 
