@@ -217,8 +217,10 @@ def run_identify(case: dict, out: Path, log=print, lattice_from: Path | None = N
         with open(src, "rb") as fh:
             data = pickle.load(fh)
         log(f"lattice records read from {src} (campaign settings of that run apply)")
+        reused = sum(data.meta.get("timers", {}).values())
     else:
         data = collect(camp, case, opt.formulation, log)
+        reused = None
     with open(out / "lattice_data.pkl", "wb") as fh:
         pickle.dump(data, fh)
     t1 = time.perf_counter()
@@ -234,12 +236,14 @@ def run_identify(case: dict, out: Path, log=print, lattice_from: Path | None = N
                                                       / lat["l_p"])),
                         "cycle_size": case["cracks"]["size"] or lat["width"],
                         "peak_size": case["k0"]["size"] or lat["width"]},
-            "elapsed_lattice": t1 - t0, "elapsed_identify": t2 - t1,
+            "elapsed_lattice": t1 - t0 if reused is None else reused,
+            "elapsed_identify": t2 - t1, "lattice_reused_from": str(lattice_from or ""),
             "lattice_timers": data.meta.get("timers", {}), "E_lattice": data.meta["E_lattice"]}
     report_dir = out / "report"
-    meta["elapsed"] = time.perf_counter() - t0
+    offset = 0.0 if reused is None else reused  # reused lattice: count its original run time
+    meta["elapsed"] = time.perf_counter() - t0 + offset
     write_report(res, report_dir, meta)
-    meta["elapsed"] = time.perf_counter() - t0
+    meta["elapsed"] = time.perf_counter() - t0 + offset
     prov = {"lattice_set": lat["set"], "realizations": meta["realizations"],
             "cycle_realizations": meta["cycle_realizations"],
             "peak_realizations": meta["peak_realizations"], "seed": case["campaign"]["seed"],
@@ -269,6 +273,8 @@ def main(args: argparse.Namespace) -> int:
     log = RunLog(out)
     try:
         run_identify(case, out, log, args.lattice_from)
+    except CaseError as exc:
+        raise SystemExit(f"qfwall identify: {exc}") from exc
     finally:
         log.close()
     return 0

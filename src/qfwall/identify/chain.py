@@ -243,35 +243,41 @@ def identify(data: LatticeData, opt: ChainOptions | None = None, log=print) -> I
 
 
 def _identify_k0(data, base, values, opt, inv, curves, log) -> float:
-    if opt.formulation == "mazars":
-        return 0.0
-    grid = np.asarray(opt.k0_grid or K0_GRIDS[opt.formulation])
+    """k0 by inverse analysis on the lattice simple-shear peak (``consolidation``) and on the
+    compression peak (``dissipation``), §4.4 / §5.2.1.3. The case's formulation gives
+    ``inv["k0"]``; the other one, when its lattice test was run, ``inv["k0_<formulation>"]``
+    (reported for comparison with the thesis' 4.5 / 0.28)."""
     p = C.with_params(base, alpha0=values["alpha0"], mu0=values["mu0"], closure=opt.k0_closure,
                       friction=opt.k0_closure)
+    tests = {"consolidation": ("shear", data.shear), "dissipation": ("compression",
+                                                                     data.compression)}
+    curves["k0"] = {}
+    for form, (test, run) in tests.items():
+        main = form == opt.formulation
+        if run is None:
+            if main:
+                log(f"k0: no lattice {test} test; k0 = 0")
+            continue
+        pf = C.with_params(p, formulation=form)
+        grid = np.asarray(opt.k0_grid if (main and opt.k0_grid) else K0_GRIDS[form])
 
-    def shear(k0):
-        return C.simple_shear_peak(C.with_params(p, k0=k0), opt.shear_gamma_max)[0]
+        def f(k0, pf=pf, test=test):
+            q = C.with_params(pf, k0=k0)
+            if test == "shear":
+                return C.simple_shear_peak(q, opt.shear_gamma_max)[0]
+            return C.compression_peak(q, opt.compression_strain_min)[0]
 
-    def comp(k0):
-        return C.compression_peak(C.with_params(p, k0=k0), opt.compression_strain_min)[0]
-
-    f, run, name = (shear, data.shear, "shear") if opt.formulation == "consolidation" else \
-        (comp, data.compression, "compression")
-    if run is None:
-        log(f"k0: no lattice {name} test; k0 = 0")
-        return 0.0
-    r = solve_scalar("k0", f, run.peak, grid, "smallest")
-    r.extra["test"] = name
-    inv["k0"] = r
-    curves["k0"] = {"test": name, "grid": grid, "peaks": r.response, "target": run.peak}
-    other = data.compression if name == "shear" else data.shear
-    if other is not None:
-        g = comp if name == "shear" else shear
-        curves["k0"]["other"] = {"test": "compression" if name == "shear" else "shear",
-                                 "peaks": np.array([g(k) for k in grid]), "target": other.peak}
-    log(f"k0 = {r.value:.4g} from the {name} peak {run.peak:.4g} Pa (residual "
-        f"{r.residual:.3g}, bracketed {r.bracketed})")
-    return r.value
+        r = solve_scalar("k0", f, run.peak, grid, "smallest")
+        r.extra.update(test=test, formulation=form)
+        key = "k0" if main else f"k0_{form}"
+        inv[key] = r
+        curves["k0"][form] = {"test": test, "grid": grid, "peaks": r.response,
+                              "target": run.peak, "value": r.value, "main": main}
+        log(f"{key} = {r.value:.4g} ({form}) from the lattice {test} peak {run.peak:.4g} Pa "
+            f"(residual {r.residual:.3g}, bracketed {r.bracketed})")
+    if not curves["k0"]:
+        del curves["k0"]
+    return inv["k0"].value if "k0" in inv else 0.0
 
 
 def _cracks(data, base, E, values, opt, inv, curves, log) -> None:

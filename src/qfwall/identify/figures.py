@@ -108,18 +108,14 @@ def friction(res: Identification, out: Path) -> str | None:
 
 def k0(res: Identification, out: Path) -> str | None:
     c = res.curves.get("k0")
-    if c is None:
+    if not c:
         return None
-    series = [(c["test"], c["peaks"], c["target"])]
-    if "other" in c:
-        series.append((c["other"]["test"], c["other"]["peaks"], c["other"]["target"]))
-    fig, axes = plt.subplots(1, len(series), figsize=(5.5 * len(series), 4.2), squeeze=False)
-    for ax, (test, peaks, target) in zip(axes[0], series, strict=True):
-        ax.plot(c["grid"], np.asarray(peaks) / 1e6, "C0.-", label="continuum peak")
-        ax.axhline(target / 1e6, color="k", ls="--", label="lattice peak")
-        if test == c["test"]:
-            ax.axvline(res.values["k0"], color="C3", ls=":", label=f"k0 = {res.values['k0']:.3g}")
-        ax.set(xlabel="k0", ylabel=f"{test} peak (MPa)",
-               title=f"{test} peak vs k0 ({res.values['formulation']})")
+    fig, axes = plt.subplots(1, len(c), figsize=(5.5 * len(c), 4.2), squeeze=False)
+    for ax, (form, d) in zip(axes[0], c.items(), strict=True):
+        ax.plot(d["grid"], np.asarray(d["peaks"]) / 1e6, "C0.-", label="continuum peak")
+        ax.axhline(d["target"] / 1e6, color="k", ls="--", label="lattice peak")
+        ax.axvline(d["value"], color="C3", ls=":", label=f"k0 = {d['value']:.3g}")
+        ax.set(xlabel="k0", ylabel=f"{d['test']} peak (MPa)",
+               title=f"{d['test']} peak vs k0 ({form}{', the case' if d['main'] else ''})")
         ax.legend(fontsize=8)
     return _save(fig, out, "k0.png")

@@ -98,6 +98,12 @@ def parameter_document(res: Identification, provenance: dict, softening: str = "
             sec[f"{name}_bracketed"] = r.bracketed
             if name == "k0":
                 sec["k0_test"] = r.extra.get("test", "")
+    for form in ("consolidation", "dissipation"):
+        if f"k0_{form}" in inv:
+            r = inv[f"k0_{form}"]
+            doc["damage"][f"k0_if_{form}"] = r.value
+            doc["damage"][f"k0_if_{form}_residual"] = r.residual
+            doc["damage"][f"k0_if_{form}_bracketed"] = r.bracketed
     doc["provenance"] = provenance
     return _clean(doc)
 

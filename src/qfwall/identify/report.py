@@ -62,6 +62,14 @@ def _explain(res: Identification, meta: dict) -> dict[str, str]:
                  + (". The lattice friction energy is out of the continuum's reach: the "
                     "closest value is reported (not bracketed)." if m and not m.bracketed
                     else "."))
+    for form in ("consolidation", "dissipation"):
+        if f"k0_{form}" in inv:
+            r = inv[f"k0_{form}"]
+            ex[f"k0_{form}"] = (f"{form} from the lattice {r.extra['test']} peak "
+                                f"{r.target / 1e6:.3g} MPa; the continuum peak spans "
+                                f"{r.response.min() / 1e6:.3g}-{r.response.max() / 1e6:.3g} MPa "
+                                f"over k0 in [{r.grid[0]:.3g}, {r.grid[-1]:.3g}]"
+                                + ("" if r.bracketed else " (not reached: closest k0)") + ".")
     k = inv.get("k0")
     ex["k0"] = ("In this project's reading the consolidation formulation leaves the peak at the "
                 "damage threshold (it only slows the post-peak softening), so the simple-shear "
@@ -102,6 +110,10 @@ def write_report(res: Identification, out: Path, meta: dict) -> Path:
             ("alpha0", v["alpha0"], THESIS["alpha0"], "alpha0", ex["alpha0"]),
             ("mu0 (sqrt(J2)/tr scale)", v["mu0"], THESIS["mu0"], "mu0", ex["mu0"]),
             (f"k0 ({v['formulation']})", v["k0"], k0_t, "k0", ex["k0"])]
+    for form in ("consolidation", "dissipation"):
+        if f"k0_{form}" in inv:
+            rows.append((f"k0 ({form}, for comparison)", inv[f"k0_{form}"].value,
+                         THESIS["k0"][form], f"k0_{form}", ex[f"k0_{form}"]))
     L = ["# Identification of the continuum parameters from the lattice", ""]
     meta_l = meta.get("lattice", {})
     L += [f"Lattice set: **{meta_l.get('set', '?')}**; campaign: "
@@ -114,7 +126,9 @@ def write_report(res: Identification, out: Path, meta: dict) -> Path:
           f"shear / compression test on a {meta_l.get('peak_size', '?')} m square. "
           f"Run time of the chain: **{meta.get('elapsed', float('nan')):.1f} s** "
           f"(lattice {meta.get('elapsed_lattice', float('nan')):.1f} s, identification "
-          f"{meta.get('elapsed_identify', float('nan')):.1f} s).", ""]
+          f"{meta.get('elapsed_identify', float('nan')):.1f} s)"
+          + (f"; lattice records reused from `{meta['lattice_reused_from']}` (their run time "
+             "counted)" if meta.get("lattice_reused_from") else "") + ".", ""]
     L += ["## Identified values next to the thesis'", "",
           "| parameter | identified | thesis | residual of its inverse analysis "
           "| why they differ |",
