@@ -275,13 +275,16 @@ def contact_forces(X, u, du, ci, cj, S, Lc, nrm, C, lc, ut0, dus0, E, mu, ndof):
 
 
 @numba.njit(cache=True)
-def predictor_matrices(nrm, Lc, lc, C, xi, xj, E):
+def predictor_matrices(nrm, Lc, lc, C, xi, xj, E, tfac):
     """Linearised contact/friction stiffness of each contact, global dofs (eq. 2.15–2.19).
 
     Normal ``k_n = E L_c / l_c`` (eq. 2.16) and tangential ``k_t = E I_c / l_c^3``
     (eq. 2.17) springs act at the contact point ``C``, rigidly attached to both centres:
     ``K = k_n b_n b_n^T + k_t b_t b_t^T`` with ``b = (d, r_i x d, -d, -r_j x d)``, plus the
-    rotational term ``E I_c / l_c [[4, -2], [-2, 4]]`` of eq. 2.18. Eq. 2.19 writes the
+    rotational term ``E I_c / l_c [[4, -2], [-2, 4]]`` of eq. 2.18 (measured: the softer
+    ``[[1, -1], [-1, 1]]`` bed stiffness saves 20 % of the iterations in tension but leaves
+    half of the steps unconverged in compression; the thesis' term is kept). ``tfac``
+    scales ``k_t`` per contact (``solver.slip_kt`` for slipping contacts). Eq. 2.19 writes the
     same springs at the centres, without the lever arms ``r = C - x``: that omission made
     the predictor–corrector diverge as soon as the moment of the contact force mattered
     (measured on a 20 x 20 tension test), so the lever arms are kept here.
@@ -306,7 +309,7 @@ def predictor_matrices(nrm, Lc, lc, C, xi, xj, E):
             else:
                 dx = -nrm[q, 1]
                 dy = nrm[q, 0]
-                k = kt
+                k = kt * tfac[q]
             b[0] = dx
             b[1] = dy
             b[2] = rix * dy - riy * dx
@@ -337,7 +340,11 @@ class ContactSet:
 
     def element_matrices(self, E: float, x: np.ndarray):
         """(dofs (k, 6), predictor matrices (k, 6, 6)); ``x`` current centres (n, 2)."""
-        ke = predictor_matrices(self.nrm, self.Lc, self.lc, self.C, x[self.ci], x[self.cj], E)
+        tfac = getattr(self, "tfac", None)
+        if tfac is None:
+            tfac = np.ones(len(self.ci))
+        ke = predictor_matrices(self.nrm, self.Lc, self.lc, self.C, x[self.ci], x[self.cj], E,
+                                tfac)
         d = np.arange(3)
         dofs = np.hstack((3 * self.ci[:, None] + d, 3 * self.cj[:, None] + d))
         return dofs, ke

@@ -50,7 +50,9 @@ class LowRankSolver:
         self._reset_updates()
 
     def _reset_updates(self):
-        self._zcache: dict[int, np.ndarray] = {}
+        self._slot = -np.ones(len(getattr(self, "idx", ())) or 1, np.int64)
+        self._zbuf = None
+        self._nz = 0
         self.Ub = None  # removed-beam columns, sparse: rows (mb, 6) free positions, vals (mb, 6)
         self.Ub_rows = np.zeros((0, 6), np.int64)
         self.Ub_vals = np.zeros((0, 6))
@@ -100,15 +102,24 @@ class LowRankSolver:
         return True
 
     def _dof_columns(self, fdofs: np.ndarray) -> np.ndarray:
-        """Cached ``K0^{-1} e_d`` for free-dof positions ``fdofs`` (nf, k)."""
-        new = [d for d in fdofs.tolist() if d not in self._zcache]
-        if new:
-            E = np.zeros((len(self.idx), len(new)))
+        """``K0^{-1} e_d`` for free-dof positions ``fdofs`` (nf, k), cached in one array."""
+        slot = self._slot[fdofs]
+        new = fdofs[slot < 0]
+        if len(new):
+            nf = len(self.idx)
+            if self._zbuf is None or self._nz + len(new) > self._zbuf.shape[1]:
+                cap = max(2 * (self._nz + len(new)), 64)
+                buf = np.empty((nf, cap))
+                if self._zbuf is not None:
+                    buf[:, : self._nz] = self._zbuf[:, : self._nz]
+                self._zbuf = buf
+            E = np.zeros((nf, len(new)))
             E[new, np.arange(len(new))] = 1.0
-            Z = self.lu.solve(E)
-            for k, d in enumerate(new):
-                self._zcache[d] = Z[:, k]
-        return np.column_stack([self._zcache[d] for d in fdofs.tolist()])
+            self._zbuf[:, self._nz : self._nz + len(new)] = self.lu.solve(E)
+            self._slot[new] = np.arange(self._nz, self._nz + len(new))
+            self._nz += len(new)
+            slot = self._slot[fdofs]
+        return self._zbuf[:, slot]
 
     def solve(self, r_free: np.ndarray, contacts=None) -> np.ndarray | None:
         """Solve with the current matrix; ``contacts`` = (dofs (k, 6), ke (k, 6, 6)) or None.
@@ -134,17 +145,22 @@ class LowRankSolver:
             w = ke * (ok[:, :, None] & ok[:, None, :])
             np.add.at(M, (loc[:, :, None], loc[:, None, :]), w)
             ZD = self._dof_columns(D)
-        Z = np.hstack(([self.Zb] if has_b else []) + ([ZD] if has_c else []))
-        m = Z.shape[1]
-        # U^T Z and U^T y by gathering rows: U is sparse (6 entries per beam column, unit
-        # columns for the contact dofs)
+        blocks = ([self.Zb] if has_b else []) + ([ZD] if has_c else [])
+        m = sum(z.shape[1] for z in blocks)
+        # U^T Z and U^T y by gathering rows (U is sparse: 6 entries per beam column, unit
+        # columns for the contact dofs); Z stays in blocks (no copies of nf x m arrays)
         UtZ = np.empty((m, m))
         Uty = np.empty(m)
+        cols = np.cumsum([0] + [z.shape[1] for z in blocks])
+        for k, z in enumerate(blocks):
+            sl = slice(cols[k], cols[k + 1])
+            if has_b:
+                UtZ[:mb, sl] = np.einsum("ak,akm->am", self.Ub_vals, z[self.Ub_rows])
+            if has_c:
+                UtZ[mb:, sl] = z[D]
         if has_b:
-            UtZ[:mb] = np.einsum("ak,akm->am", self.Ub_vals, Z[self.Ub_rows])
             Uty[:mb] = np.einsum("ak,ak->a", self.Ub_vals, y[self.Ub_rows])
         if has_c:
-            UtZ[mb:] = Z[D]
             Uty[mb:] = y[D]
         C = np.zeros((m, m))
         if has_b:
@@ -152,4 +168,6 @@ class LowRankSolver:
         if has_c:
             C[mb:, mb:] = M
         w = np.linalg.solve(np.eye(m) + C @ UtZ, C @ Uty)
-        return y - Z @ w
+        for k, z in enumerate(blocks):
+            y = y - z @ w[cols[k] : cols[k + 1]]
+        return y

@@ -7,7 +7,10 @@ Per load step ``t`` (thesis §2.4.4, fig. 2.14):
    plus the linearised stiffness of every active contact (eq. 2.15–2.19), rebuilt at each
    iteration; the update is relaxed, ``u += h du``, with ``h`` halved whenever the relative
    residual grows by more than ``relax_tol`` (eq. 2.20: a *decrease* is progress, only the
-   growth of the residual signals the open/close oscillation); converged when
+   growth of the residual signals the open/close oscillation). Addition to eq. 2.20: after
+   ``relax_recover`` successive decreases ``h`` doubles again (up to 1) - without it a
+   single oscillation left h at 1/64 for the rest of the equilibrium (measured: 80
+   iterations per step on average in a 2500-particle tension test); converged when
    ``|r_free| / |f_ext| < tol`` (1e-7);
 3. saw-tooth (§2.4.1): if some breakable beam has ``P > 1``, remove the one with the largest
    ``P``, remove the independent groups it creates (§2.4.3: connected components of the
@@ -67,6 +70,8 @@ class SolverOptions:
     tol: float = 1e-7
     relax_tol: float = 1e-4
     h_min: float = 1.0 / 64
+    relax_recover: int = 3
+    slip_kt: float = 1.0
     max_iter: int = 200
     max_removals: int = 1_000_000
 
@@ -181,6 +186,8 @@ class Solver:
             self.L.centres, u.reshape(-1, 3), du, cs.ci, cs.cj, cs.S, cs.Lc, cs.nrm, cs.C,
             cs.lc, ut0, dus0, self.mat.E_bar, self.mat.mu, self.ndof,
         )
+        # slipping contacts: no tangential stiffness in the predictor (their F_t = mu F_n)
+        cs.tfac = np.where(np.abs(Ft) >= self.mat.mu * Fn * (1 - 1e-9), self.opt.slip_kt, 1.0)
         self.timers["contact"] += time.perf_counter() - t0
         # fc is the force exerted ON the particles: it enters the internal forces with "-"
         return f - fc, (cs, keys, Fn, Ft, ut, dus)
@@ -190,6 +197,7 @@ class Solver:
         free = self.free()
         h = 1.0
         res_prev = None
+        n_down = 0
         floor = self.mat.E_bar * self.mat.thickness * self.L.l_p * 1e-12
         for it in range(self.opt.max_iter + 1):
             f_int, trial = self._forces(u, u_commit)
@@ -206,6 +214,12 @@ class Solver:
                 return u, f_int, trial, it, res
             if res_prev is not None and res - res_prev > self.opt.relax_tol:
                 h = max(0.5 * h, self.opt.h_min)
+                n_down = 0
+            elif res_prev is not None and res < res_prev:
+                n_down += 1
+                if n_down >= self.opt.relax_recover and h < 1.0:
+                    h = min(2.0 * h, 1.0)
+                    n_down = 0
             res_prev = res
             idx, x = self._solve(r, free, u, trial[0] if trial is not None else None)
             u = u.copy()

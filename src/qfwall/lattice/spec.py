@@ -111,6 +111,8 @@ DOCS = {
         "tol": "convergence: residual / external force norm",
         "relax_tol": "relaxation: halve h when the residual grows by more than this",
         "h_min": "smallest relaxation factor h",
+        "relax_recover": "h doubles again after this many successive residual decreases",
+        "slip_kt": "factor on the predictor's tangential stiffness of slipping contacts",
         "max_iter": "maximum predictor–corrector iterations per equilibrium",
         "max_removals": "stop breaking beams after this many (safety)",
     },
