@@ -211,7 +211,7 @@ def identify(data: LatticeData, opt: ChainOptions | None = None, log=print) -> I
     eps0, B0 = st["eps0"]["mean"], st["B0"]["mean"]
     log(f"damage: eps0 = {eps0:.4g} (cv {st['eps0']['cv']:.3f}), B0 = {B0:.4g} m3/J at "
         f"h_c = {opt.h_c} m (cv {st['B0']['cv']:.3f}), G_F = {st['G_F']['mean']:.4g} J/m2")
-    values = dict(E=E, nu=nu, eps0=eps0, B0=B0, G_F=st["G_F"]["mean"], h_c=opt.h_c,
+    values = dict(E=E, nu=nu, eps0=eps0, B0=B0, G_F=st["G_F"]["mean"], h_c=opt.h_c, h_d=sp.h_d,
                   formulation=opt.formulation, k0=0.0, alpha0=6.5, mu0=0.0)
     base = MaterialParams.from_mapping(dict(E=E, nu=nu, eps0=eps0, B0=B0, k0=0.0,
                                             formulation=opt.formulation, alpha0=6.5, mu0=0.0,

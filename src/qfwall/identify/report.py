@@ -28,29 +28,47 @@ def _explain(res: Identification, meta: dict) -> dict[str, str]:
     lat = meta.get("lattice", {})
     size = lat.get("particles_across", "?")
     ex = {}
-    ex["E"] = (f"Lattice of {size} particles across (thesis: >= 50, converged elasticity); "
-               "the beam inertia is read as rectangular (lattice spec), which with this set "
-               "gives E = 37.6 GPa, nu = 0.18 on 50 x 50 particles; smaller lattices and "
-               "fewer realizations move E by a few per cent.")
-    ex["nu"] = ("nu is the lattice's own (no beam-level recalibration of alpha is done here); "
-                "the rectangular-inertia reading gives a lower nu than the thesis' 0.21 "
-                "(lattice spec: 0.18 on 50 x 50).")
+    el = inv["elastic"]
+    E_lat = meta.get("E_lattice", float("nan"))
+    ex["E"] = (f"least squares of the continuum elastic response on the first "
+               f"{el.extra.get('points', '?')} point(s) of the mean central-zone stress-strain "
+               f"curve (residual above); the lattice's own measure (mean over realizations of "
+               f"the first-step E) is {_g(E_lat / 1e9)} GPa - a mean of ratios vs the ratio of "
+               f"mean curves. Lattice of {size} particles across (thesis: >= 50); the beam "
+               "inertia is read as rectangular (lattice spec: E = 37.6 GPa, nu = 0.18 on 50 x 50 "
+               "with this set); the thesis' printed inertia cannot be used (negative nu).")
+    ex["nu"] = ("the lattice's own lateral contraction (no recalibration of the beam inertia "
+                "factor alpha on nu = 0.21 is done here); the rectangular-inertia reading gives "
+                "a lower nu than the thesis' (lattice spec: 0.18 on 50 x 50; lower still on "
+                "this campaign's central gauge).")
     ex["eps0"] = (f"eq. 5.4 on {n} realizations (thesis: 200) with E_E0 read by the "
-                  f"'{res.options.E_E0_rule}' rule; eps0 scales as sqrt(E_E0/E), so it follows "
-                  "the lattice's peak elastic energy, which depends on its size and Weibull "
-                  "thresholds.")
-    ex["B0"] = ("mean of the per-realization B0 of eq. 5.6 at h_c; B0 is a convex function of "
-                "E_F0 - E_E0 (Jensen), so it exceeds B0 of the mean energies "
+                  f"'{res.options.E_E0_rule}' rule (E_E0 = {_g(st['E_E0']['mean'])} J vs the "
+                  f"thesis' 2.023 J) and E = {_g(res.values['E'] / 1e9)} GPa; eps0 scales as "
+                  "sqrt(E_E0/E), so the lower E_E0 and lower E compensate here.")
+    dd = st["E_F0"]["mean"] - st["E_E0"]["mean"] * res.values["h_c"] / res.values["h_d"]
+    ex["B0"] = (f"eq. 5.6 per realization at h_c, then the mean. E_F0 = "
+                f"{_g(st['E_F0']['mean'])} J (thesis 5.683 J): B0 ~ 1/(E_F0 - (h_c/h_d) E_E0) "
+                f"and that difference is {_g(dd)} J here vs 3.66 J from the thesis' means; "
+                "B0 is convex in it (Jensen), so the mean of B0 exceeds B0 of the mean energies "
                 f"({_g(st['B0_of_means'])}). The thesis' own table 5.1 is not consistent with "
-                "eq. 5.6: its mean energies (2.023 J, 5.683 J) give 5.46e-3, not 4.483e-3.")
+                "eq. 5.6: its mean energies (2.023 J, 5.683 J) give 5.46e-3, not 4.483e-3. "
+                "E_F0 is the fracture energy at the last step of each realization.")
     a = inv.get("alpha0")
-    ex["alpha0"] = ("driver-based least squares along the same unloading, with the mu0 found "
-                    "(friction scales the crack-stress deviator, changes the lateral strains, "
-                    "so the closure argument tr eps_f / I_max is not the axial ratio)"
-                    + (f"; the plain sigmoid fit on the axial ratio gives "
-                       f"{_g(a.extra.get('direct_sigmoid_fit'))}" if a else "")
-                    + ". The lattice closed-crack proportion (contacts / broken beams) of a "
-                    "small lattice is noisy and not exactly centred at zero crack strain.")
+    clo = res.curves.get("closure") or []
+    lo = [float(v["closed"][v["x"] > 0.2].mean()) for v in clo if (v["x"] > 0.2).any()]
+    hi = [float(v["closed"][v["x"] < -0.2].mean()) for v in clo if (v["x"] < -0.2).any()]
+    ex["alpha0"] = ("driver-based least squares along the same unloading, with the mu0 found"
+                    + (f" (the plain sigmoid fit on the axial ratio gives "
+                       f"{_g(a.extra.get('direct_sigmoid_fit'))})" if a else "")
+                    + ". The lattice proportion (contacts / broken beams) is not a sigmoid from "
+                    "0 to 1 here: "
+                    + (f"{min(lo):.2f}-{max(lo):.2f} of the broken beams are in contact while the "
+                       f"cracks are open and {min(hi):.2f}-{max(hi):.2f} once closed, with a jump "
+                       "at zero crack strain; the fit then makes the sigmoid as steep as the "
+                       "jump (large alpha0) and the residual stays ~0.1. " if lo and hi else "")
+                    + "Few realizations on a small cycle specimen (one or two macro-cracks) give "
+                    "an abrupt closure; the thesis averaged 50 realizations of the 0.1 m square "
+                    "(many cracks closing at different strains: a smooth sigmoid).")
     m = inv.get("mu0")
     ex["mu0"] = ("Conventions differ: this project's cone is sqrt(J2) <= -mu0 tr(sigma_f) "
                  "(continuum spec §2); the thesis' 2.89 read as sqrt(3 J2) <= mu |I1/3| is "
@@ -61,7 +79,14 @@ def _explain(res: Identification, meta: dict) -> dict[str, str]:
                     "kept" if m and len(m.roots) > 1 else "")
                  + (". The lattice friction energy is out of the continuum's reach: the "
                     "closest value is reported (not bracketed)." if m and not m.bracketed
-                    else "."))
+                    else ".")
+                 + (f" The lattice target ({_g(m.target)} J) is "
+                    f"{100 * m.target / max(m.response.max(), 1e-300):.2g} % of the continuum's "
+                    "largest cycle friction energy, so the root sits where the continuum's "
+                    "E_mu vanishes, just below 1/sqrt(3): mu0 is then set by the cone geometry "
+                    "more than by the lattice energy - as the thesis' own value read on this "
+                    "scale (0.556)." if m is not None and m.response is not None
+                    and m.target < 0.2 * m.response.max() else ""))
     for form in ("consolidation", "dissipation"):
         if f"k0_{form}" in inv:
             r = inv[f"k0_{form}"]
