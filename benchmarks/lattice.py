@@ -14,8 +14,10 @@ from __future__ import annotations
 import argparse
 import time
 
+import numpy as np
+
 from qfwall.lattice.campaign import run_campaign
-from qfwall.lattice.run import run_test
+from qfwall.lattice.run import elastic_properties, run_test
 
 
 def tension(lp: float, eps: float, inc: float) -> dict:
@@ -31,8 +33,20 @@ def main() -> None:
     ap.add_argument("--campaign-lp", type=float, default=0.002)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--skip-single", action="store_true")
+    ap.add_argument("--elastic-seeds", type=int, default=0,
+                    help="also print E, nu of the intact lattice averaged over this many seeds")
     a = ap.parse_args()
     run_test(tension(0.02, 1e-4, 1e-5), 0)  # compile the Numba kernels (cached)
+    if a.elastic_seeds:
+        for axis in ("y", "x"):
+            r = [elastic_properties({"specimen": {"l_p": a.lp}, "test": {"axis": axis}}, s)
+                 for s in range(a.elastic_seeds)]
+            E = [x["E"] for x in r]
+            nu = [x["nu"] for x in r]
+            En = [x["E_nominal"] for x in r]
+            print(f"elastic, axis {axis}, {a.elastic_seeds} seeds: E = {np.mean(E) / 1e9:.2f} "
+                  f"GPa (sd {np.std(E) / 1e9:.2f}), nu = {np.mean(nu):.3f} (sd {np.std(nu):.3f}),"
+                  f" E_nominal = {np.mean(En) / 1e9:.2f} GPa; thesis: 37 GPa, 0.21")
     if not a.skip_single:
         t0 = time.perf_counter()
         r = run_test(tension(a.lp, a.eps, a.increment), 0)

@@ -84,3 +84,13 @@ def test_demo_fast_setting(tmp_path, demo, sets):
     # resume: a second run finds the finished realizations and recomputes none
     again = subprocess.run(cmd, check=True, capture_output=True, text=True)
     assert "already finished" in again.stdout
+
+
+def test_force_control_matches_displacement_control_elastically():
+    common = {"specimen": SMALL, "loading": {"increment": 1.0}}
+    d = run_test({**common, "loading": {"path": [0.0, 1e-6], "increment": 1e-6}}, 6)
+    f = run_test({**common, "test": {"control": "force"},
+                  "loading": {"path": [0.0, 2e4], "increment": 2e4}}, 6)
+    assert f.curves["stress"][1] == pytest.approx(2e4)
+    # uniform forces vs a rigid platen: same order, not identical boundary conditions
+    assert f.scalars["E"] == pytest.approx(d.scalars["E"], rel=0.15)
