@@ -322,8 +322,9 @@ def _cracks(data, base, E, values, opt, inv, curves, log) -> None:
         turning = [e_c * t / cyc.turning[0] for t in cyc.turning]
 
         def f_mu(m: float, p_mu=p_mu, turning=turning) -> float:
-            return C.friction_energy(C.with_params(p_mu, mu0=m), turning, sp,
-                                     opt.mu0_shear_ratio, opt.steps_per_unit)["E_mu_end"]
+            r = C.friction_energy(C.with_params(p_mu, mu0=m), turning, sp,
+                                  opt.mu0_shear_ratio, opt.steps_per_unit)
+            return r["E_mu_end"] if r["balance_ok"] else float("nan")
 
         inv["mu0"] = solve_scalar("mu0", f_mu, target, np.asarray(opt.mu0_grid), opt.mu0_pick)
         values["mu0"] = mu0 = inv["mu0"].value

@@ -89,7 +89,11 @@ def friction(res: Identification, out: Path) -> str | None:
     if inv is None or fr is None:
         return None
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
-    ax[0].plot(inv.grid, inv.response, "C0.-", label="continuum E_mu(mu0)")
+    ok = np.isfinite(inv.response)
+    ax[0].plot(inv.grid[ok], inv.response[ok], "C0.-", label="continuum E_mu(mu0)")
+    if (~ok).any():
+        ax[0].plot(inv.grid[~ok], np.zeros((~ok).sum()), "rx",
+                   label="rejected: energy balance violated")
     ax[0].axhline(inv.target, color="k", ls="--", label="lattice E_mu")
     ax[0].axvline(inv.value, color="C3", ls=":", label=f"mu0 = {inv.value:.3g}")
     ax[0].set(xlabel="mu0 (sqrt(J2)/tr scale)", ylabel="friction energy of the cycle (J)",

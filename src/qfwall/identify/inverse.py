@@ -7,9 +7,10 @@
   (§5.2.2.1);
 * :func:`solve_scalar` - the root of ``f(p) = target`` for a scalar parameter, used for
   mu0 (friction energy of a cycle, §5.2.2.2) and k0 (shear or compression peak, §5.2.1.3):
-  the response is scanned on a grid (the sensitivity curves of figs. 5.10, 4.12-4.13), every
-  sign change is refined with scipy.optimize.brentq; when the target is out of the scanned
-  range the closest grid point is refined with minimize_scalar and the result is flagged.
+  the response is scanned on a grid (the sensitivity curves of figs. 5.10, 4.12-4.13; NaN =
+  a response the caller rejected, skipped), every sign change is refined with
+  scipy.optimize.brentq; when the target is out of the scanned range the closest grid point
+  is refined with minimize_scalar and the result is flagged.
 """
 
 from __future__ import annotations
@@ -161,8 +162,13 @@ def solve_scalar(name: str, f: Callable[[float], float], target: float, grid: np
     grid = np.asarray(grid, float)
     resp = np.array([f(float(p)) for p in grid])
     g = resp - target
+    ok = np.isfinite(g)  # NaN = a response rejected by the caller (e.g. energy balance)
+    if not ok.any():
+        raise ValueError(f"{name}: no admissible response over the scanned grid")
     roots = []
     for i in range(grid.size - 1):
+        if not (ok[i] and ok[i + 1]):
+            continue
         if g[i] == 0:
             roots.append(float(grid[i]))
         elif g[i] * g[i + 1] < 0:
@@ -174,7 +180,7 @@ def solve_scalar(name: str, f: Callable[[float], float], target: float, grid: np
         value = max(roots) if pick == "largest" else min(roots)
         bracketed = True
     else:
-        i = int(np.argmin(np.abs(g)))
+        i = int(np.nanargmin(np.abs(g)))
         lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
         sol = optimize.minimize_scalar(lambda p: abs(f(p) - target), bounds=(lo, hi),
                                        method="bounded", options={"xatol": xtol})
@@ -182,4 +188,5 @@ def solve_scalar(name: str, f: Callable[[float], float], target: float, grid: np
         bracketed = False
     res = abs(f(value) - target) / abs(target)
     return Inverse(name, value, float(res), f"abs(continuum - lattice) / abs(lattice) at {name}",
-                   bracketed=bracketed, roots=roots, grid=grid, response=resp, target=target)
+                   bracketed=bracketed, roots=roots, grid=grid, response=resp, target=target,
+                   extra={"rejected": int((~ok).sum())} if (~ok).any() else {})

@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
+
 from qfwall.identify import figures
 from qfwall.identify.chain import Identification
 
@@ -80,13 +82,18 @@ def _explain(res: Identification, meta: dict) -> dict[str, str]:
                  + (". The lattice friction energy is out of the continuum's reach: the "
                     "closest value is reported (not bracketed)." if m and not m.bracketed
                     else ".")
+                 + (f" {m.extra['rejected']} scanned mu0 value(s) gave a continuum friction "
+                    "energy above the work put in (energy balance violated: a non-physical "
+                    "material-kernel response at small mu0); they are excluded."
+                    if m is not None and m.extra.get("rejected") else "")
                  + (f" The lattice target ({_g(m.target)} J) is "
-                    f"{100 * m.target / max(m.response.max(), 1e-300):.2g} % of the continuum's "
+                    f"{100 * m.target / max(np.nanmax(m.response), 1e-300):.2g} % of the "
+                    "continuum's "
                     "largest cycle friction energy, so the root sits where the continuum's "
                     "E_mu vanishes, just below 1/sqrt(3): mu0 is then set by the cone geometry "
                     "more than by the lattice energy - as the thesis' own value read on this "
                     "scale (0.556)." if m is not None and m.response is not None
-                    and m.target < 0.2 * m.response.max() else ""))
+                    and m.target < 0.2 * np.nanmax(m.response) else ""))
     for form in ("consolidation", "dissipation"):
         if f"k0_{form}" in inv:
             r = inv[f"k0_{form}"]
