@@ -80,6 +80,10 @@ SCHEMA = {
                         float),
         "loaded": Key(True, "true: x load factor; false: prestress applied first and held",
                       bool),
+        "sign": Key("both", "loaded traction applied for: both signs of the load factor "
+                    "(x lambda), positive (x max(lambda, 0)) or negative (x min(lambda, 0)); "
+                    "e.g. a jack on each end that only pushes", str,
+                    choices=("both", "positive", "negative")),
     }, "surface tractions ([[tractions]])"),
     "point_forces": ListOf({
         "point": Key(REQUIRED, "point (m); applied at the nearest node", list),
@@ -96,6 +100,8 @@ SCHEMA = {
         "point2": Key([0.0, 0.0, 0.0], "second point (relative)", list),
         "boundary": Key("", "boundary (reaction)", str),
         "component": Key(0, "component", int, check=non_negative),
+        "scale": Key(1.0, "factor on the monitored value (e.g. -1 turns the clamped face's "
+                     "reaction into the applied force)", float),
     }, "monitored quantities ([[monitors]])"),
     "loading": {
         "control": Key("load", "load: the load factor follows history; indirect: the monitor "
@@ -131,6 +137,15 @@ SCHEMA = {
         "atol": Key(1e-9, "Newton: absolute residual floor (N)", float, check=positive),
         "max_iterations": Key(25, "Newton iterations per step", int, check=positive),
         "line_search": Key(False, "backtracking line search (load control)", bool),
+        "tangent": Key("consistent", "Newton matrix: consistent (the law's tangent, quadratic); "
+                       "secant ((1 - D + theta D) C at damaged points: fixed point, linear but "
+                       "robust under force control); auto (consistent, then secant within the "
+                       "step after `auto_switch` non-decreasing residuals)", str,
+                       choices=("consistent", "secant", "auto")),
+        "auto_switch": Key(2, "auto: successive non-decreasing residuals before the switch",
+                           int, check=positive),
+        "secant_max_iterations": Key(80, "iteration cap with the secant matrix", int,
+                                     check=positive),
         "mumps_icntl_14": Key(200, "MUMPS workspace increase (%)", int, check=positive),
         "krylov_rtol": Key(1e-10, "relative tolerance of GMRES", float, check=positive),
     },
@@ -215,8 +230,12 @@ def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
         out = prepare_out(out, case, comm.rank) if not restart else Path(out)
     log = RunLog(out, comm.rank)
     mesh_cfg = dict(case["mesh"])
-    if base_dir is not None and mesh_cfg["kind"] == "file":
-        mesh_cfg["path"] = str((base_dir / mesh_cfg["path"]).resolve())
+    from qfwall.fem.mesh import MESH_PATH_KEYS
+
+    if base_dir is not None:
+        for key in MESH_PATH_KEYS.get(mesh_cfg["kind"], ()):
+            if mesh_cfg.get(key):
+                mesh_cfg[key] = str((base_dir / mesh_cfg[key]).resolve())
     md = MESH_BUILDERS[mesh_cfg["kind"]][1](mesh_cfg, comm)
     tdim = md.mesh.topology.dim
     ncells = md.mesh.topology.index_map(tdim).size_global
@@ -231,7 +250,9 @@ def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
         else None
     solver = LinearSolver(comm, sc["linear"], sc["krylov_rtol"], sc["mumps_icntl_14"], nns)
     newton = Newton(problem.system, solver, NewtonOptions(
-        sc["rtol"], sc["atol"], sc["max_iterations"], sc["line_search"]))
+        sc["rtol"], sc["atol"], sc["max_iterations"], sc["line_search"],
+        tangent=sc["tangent"], auto_switch=sc["auto_switch"],
+        secant_max_iterations=sc["secant_max_iterations"]))
     log(f"qfwall run: {ncells} cells, {problem.V.dofmap.index_map.size_global * tdim} dofs, "
         f"{problem.state.nq} points/cell, {comm.size} rank(s), solver {sc['linear']}")
     return Driver(problem, newton, case["loading"], case["output"], out, log)

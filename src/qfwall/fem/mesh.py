@@ -37,6 +37,9 @@ class MeshData:
 
 #: kind -> (schema of the [mesh] section for that kind, builder(cfg, comm) -> MeshData)
 MESH_BUILDERS: dict[str, tuple[dict, Callable[[dict, MPI.Comm], MeshData]]] = {}
+#: kind -> path keys of its [mesh] section resolved against the case file's folder
+#: (non-empty values only; ``qfwall run`` passes the folder)
+MESH_PATH_KEYS: dict[str, list[str]] = {"file": ["path"], "wall": ["geometry"]}
 
 
 def register_mesh_builder(kind: str, schema: dict,

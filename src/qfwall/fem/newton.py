@@ -12,7 +12,13 @@ One load step (:func:`newton_step`) from the committed state:
 
 Convergence: ``||R_free|| <= max(rtol * scale, atol)`` where ``scale`` is the largest of the
 reaction norm (residual on constrained rows) and the external force norm; iterations are
-capped. An optional backtracking line search (load control) halves the step while the
+capped. Tangent (``NewtonOptions.tangent``): ``consistent`` (quadratic near the solution,
+but under force control its indefinite softening branch makes points flip between loading
+and unloading), ``secant`` (the damaged-elastic matrix of :mod:`qfwall.fem.secant`: a
+fixed point, linear but robust), or ``auto`` (consistent first; secant from the iteration
+after ``auto_switch`` successive residuals that did not decrease, for the rest of the step,
+with the cap raised to ``secant_max_iterations``). An optional backtracking line search
+(load control) halves the step while the
 residual norm grows. The committed state is never touched here (the driver commits).
 """
 
@@ -36,6 +42,12 @@ class NewtonOptions:
     max_iterations: int = 25
     line_search: bool = False
     line_search_steps: int = 5
+    #: "consistent", "secant" or "auto" (consistent, then secant within the step after
+    #: ``auto_switch`` successive non-decreasing residuals)
+    tangent: str = "consistent"
+    auto_switch: int = 2
+    #: iteration cap once the secant matrix is used (linear convergence)
+    secant_max_iterations: int = 80
 
 
 @dataclass
@@ -82,9 +94,18 @@ class Newton:
         s, opt = self.sys, self.opt
         free = s.free_mask()
         res: list[float] = []
-        f_norm_ref = s.norm(s.f_ref.array_r)
         f_norm_fixed = s.norm(s.f_fixed.array_r)
-        for it in range(opt.max_iterations + 1):
+        if opt.tangent not in ("consistent", "secant", "auto"):
+            raise ValueError(f"solver.tangent = {opt.tangent!r}: valid are consistent, secant, "
+                             "auto")
+        secant = opt.tangent == "secant"
+        max_it = opt.secant_max_iterations if secant else opt.max_iterations
+        stalls = 0
+        self.switched = False
+        it = -1
+        while it < max_it:
+            it += 1
+            s.q.tangent = "secant" if secant else "consistent"
             if self.fail_hook is not None and self.fail_hook(it):
                 return StepResult(False, it, lam, res, "forced failure (test hook)")
             if self._update_state():
@@ -92,7 +113,12 @@ class Newton:
             R = s.residual(lam)
             r = R.array_r
             rnorm = s.norm(r[free])
-            scale = max(s.norm(r[~free]), abs(lam) * f_norm_ref + f_norm_fixed)
+            scale = max(s.norm(r[~free]),
+                        abs(lam) * s.norm(s.load_direction(lam).array_r) + f_norm_fixed)
+            if res and rnorm >= res[-1]:
+                stalls += 1
+            else:
+                stalls = 0
             res.append(rnorm)
             if not np.isfinite(rnorm):
                 return StepResult(False, it, lam, res, "non-finite residual")
@@ -103,15 +129,22 @@ class Newton:
                 self.last_residual = r.copy()
                 self.history.append(res)
                 return StepResult(True, it, lam, res)
-            if it == opt.max_iterations:
+            if it == max_it:
                 break
+            if opt.tangent == "auto" and not secant and stalls >= opt.auto_switch:
+                secant, self.switched = True, True
+                max_it = max(max_it, it + opt.secant_max_iterations)
+                s.q.tangent = "secant"
+                if self._update_state():  # same iterate, secant matrix
+                    return StepResult(False, it, lam, res, "material kernel failed at some points")
             A = s.jacobian()
             t0 = time.perf_counter()
             minus_r = R.copy()
             minus_r.scale(-1.0)
             rhs = [(minus_r, xD.copy())]
             if control is not None:
-                rhs.append((s.f_ref, s.bc_increment(0.0, dlam_ref=True).copy()))
+                rhs.append((s.load_direction(lam).copy(),
+                            s.bc_increment(0.0, dlam_ref=True).copy()))
             bs = s.eliminate(A, rhs)
             ok = self.solver.solve(A, bs, s.du[: len(bs)])
             s.timers["solve"] += time.perf_counter() - t0
@@ -131,7 +164,8 @@ class Newton:
                 self._line_search(du, lam, rnorm, free)
             else:
                 s.add_increment(du)
-        return StepResult(False, opt.max_iterations, lam, res, "maximum Newton iterations")
+        s.q.tangent = "consistent"
+        return StepResult(False, it, lam, res, "maximum Newton iterations")
 
     def _u_sys(self) -> np.ndarray:
         """Owned values of all unknowns in system (owned) order."""

@@ -172,7 +172,7 @@ def make_monitor(V, md: MeshData, cfg: dict) -> Monitor:
         w = np.ones(rows.size)
     else:
         raise CaseError(f"monitors.kind = {kind!r}: valid kinds are point, relative, reaction")
-    return Monitor(cfg["name"], kind, rows.astype(np.int64), w)
+    return Monitor(cfg["name"], kind, rows.astype(np.int64), w * cfg.get("scale", 1.0))
 
 
 def build_problem(case: dict, md: MeshData, couplings_builder=None) -> Problem:
@@ -240,7 +240,7 @@ def _add_loads(p: Problem, case: dict) -> None:
         f = dolfinx.fem.assemble_vector(dolfinx.fem.form(
             ufl.inner(tc - pc * n, v) * ds(md.boundaries[t["boundary"]])))
         f.scatter_reverse(dolfinx.la.InsertMode.add)
-        s.add_force(f.array[:n_owned], t["loaded"])
+        s.add_force(f.array[:n_owned], t["loaded"], t.get("sign", "both"))
     for i, pf in enumerate(case["point_forces"]):
         vec = np.asarray(pf["force"], dtype=float)
         if vec.size != gdim:

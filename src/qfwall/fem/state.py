@@ -139,6 +139,9 @@ class QuadratureState:
         self.weights = wq.array[self.qdofs].copy()
         self.weights[self.num_owned_cells * self.nq:] = 0.0
         self.timers = {"strain": 0.0, "kernel": 0.0}
+        #: "consistent" (the kernel's tangent) or "secant" (:mod:`qfwall.fem.secant`) on
+        #: the damage points; set by the Newton before each :meth:`update`
+        self.tangent = "consistent"
 
     @property
     def kernel(self) -> Callable:
@@ -175,6 +178,11 @@ class QuadratureState:
                 self.tan_pts[idx] = tan
                 self.trial[idx] = trial
                 self.status[idx] = st
+        if self.tangent == "secant" and self.idx_dm.size:
+            from qfwall.fem.secant import secant_of_trial
+
+            dm = self.idx_dm
+            self.tan_pts[dm] = secant_of_trial(self.trial[dm], self.props[dm])
         failed = int(np.count_nonzero(self.status != L.OK))
         finite = np.isfinite(self.sig_pts).all() and np.isfinite(self.tan_pts).all()
         if failed == 0 and not finite:

@@ -86,7 +86,11 @@ class System:
         self.own_off = np.concatenate([[0], np.cumsum(self.n_owned)]).astype(int)
         self.f_ref = self.b.duplicate()
         self.f_fixed = self.b.duplicate()
-        for vec in (self.f_ref, self.f_fixed):
+        # one-sided loads: applied x max(lambda, 0) (f_pos) or x min(lambda, 0) (f_neg)
+        self.f_pos = self.b.duplicate()
+        self.f_neg = self.b.duplicate()
+        self._f_dir = self.b.duplicate()
+        for vec in (self.f_ref, self.f_fixed, self.f_pos, self.f_neg):
             vec.zeroEntries()
         self.x_D = self.A.createVecRight()
         self.du = [self.A.createVecRight() for _ in range(2)]
@@ -108,10 +112,32 @@ class System:
                                         np.asarray(fixed, float)))
         self._rows = None
 
-    def add_force(self, owned_values: np.ndarray, loaded: bool) -> None:
-        """Add a field-0 force vector (owned unrolled dofs of u) to ``f_ref`` or ``f_fixed``."""
-        vec = self.f_ref if loaded else self.f_fixed
+    def add_force(self, owned_values: np.ndarray, loaded: bool, sign: str = "both") -> None:
+        """Add a field-0 force vector (owned unrolled dofs of u) to ``f_ref`` or ``f_fixed``.
+
+        ``sign`` (loaded forces): ``both`` (x lambda), ``positive`` (x max(lambda, 0)) or
+        ``negative`` (x min(lambda, 0)): a load that only pushes, e.g. one jack per end."""
+        if sign not in ("both", "positive", "negative"):
+            raise ValueError(f"sign = {sign!r}: valid are both, positive, negative")
+        if not loaded:
+            vec = self.f_fixed
+        else:
+            vec = {"both": self.f_ref, "positive": self.f_pos, "negative": self.f_neg}[sign]
         vec.array[: self.n_owned[0]] += owned_values
+
+    def load_direction(self, lam: float) -> PETSc.Vec:
+        """``d f_ext / d lambda`` at ``lam``: ``f_ref`` plus the one-sided part active at
+        ``lam`` (``f_pos`` for ``lam >= 0``, else ``f_neg``)."""
+        d = self._f_dir
+        self.f_ref.copy(d)
+        d.axpy(1.0, self.f_pos if lam >= 0.0 else self.f_neg)
+        return d
+
+    def external(self, lam: float) -> PETSc.Vec:
+        """Loaded part of the external force, ``lambda f_ref + max/min(lambda, 0) f_pos/neg``."""
+        d = self.load_direction(lam)
+        d.scale(lam)
+        return d
 
     def _bc_rows(self) -> tuple[np.ndarray, list]:
         """Owned global rows of all Dirichlet dofs, and (system-local owned index, bc, mask)."""
@@ -148,6 +174,7 @@ class System:
             c.assemble([self.fields[k] for k in c.field_indices], self.layout, None, b)
         b.assemble()
         b.axpy(-lam, self.f_ref)
+        b.axpy(-lam, self.f_pos if lam >= 0.0 else self.f_neg)
         b.axpy(-1.0, self.f_fixed)
         self.timers["assembly"] += time.perf_counter() - t0
         return b
