@@ -81,10 +81,19 @@ def external_work(c: dict[str, np.ndarray], i0: int, i1: int, case: dict) -> flo
     faces = [t["boundary"] for t in tractions]
     if not faces or any(f"u_{b}" not in c for b in faces):
         return None
-    # share of the force on each face (tractions of equal area), the x component only
-    w = np.array([t["traction"][0] for t in tractions], dtype=float)
-    w = w / w.sum() if w.sum() else np.full(w.size, 1.0 / w.size)
-    W = sum(wk * trapezoid(F, c[f"u_{b}"][sl]) for wk, b in zip(w, faces, strict=True))
+    # share of the force on each two-sided face (tractions of equal area, x component);
+    # a one-sided traction (sign = positive / negative) carries the force of its sign only
+    both = [t for t in tractions if t.get("sign", "both") == "both"]
+    wsum = sum(t["traction"][0] for t in both)
+    W = 0.0
+    for t in tractions:
+        sign = t.get("sign", "both")
+        if sign == "both":
+            share = t["traction"][0] / wsum if wsum else 1.0 / len(both)
+            Fk = share * F
+        else:
+            Fk = np.where(F > 0.0, F, 0.0) if sign == "positive" else np.where(F < 0.0, F, 0.0)
+        W += trapezoid(Fk, c[f"u_{t['boundary']}"][sl])
     if "u_anchors_y" in c:
         fy = sum(p["force"][1] for p in case.get("point_forces", [])
                  if not p.get("loaded", True))

@@ -146,6 +146,9 @@ SCHEMA = {
                            int, check=positive),
         "secant_max_iterations": Key(80, "iteration cap with the secant matrix", int,
                                      check=positive),
+        "secant_refactor": Key(1, "secant: assemble and factorise the matrix every N "
+                               "iterations, back-substitutions with the last factors between "
+                               "(1 = every iteration)", int, check=positive),
         "mumps_icntl_14": Key(200, "MUMPS workspace increase (%)", int, check=positive),
         "krylov_rtol": Key(1e-10, "relative tolerance of GMRES", float, check=positive),
     },
@@ -252,7 +255,8 @@ def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
     newton = Newton(problem.system, solver, NewtonOptions(
         sc["rtol"], sc["atol"], sc["max_iterations"], sc["line_search"],
         tangent=sc["tangent"], auto_switch=sc["auto_switch"],
-        secant_max_iterations=sc["secant_max_iterations"]))
+        secant_max_iterations=sc["secant_max_iterations"],
+        secant_refactor=sc["secant_refactor"]))
     log(f"qfwall run: {ncells} cells, {problem.V.dofmap.index_map.size_global * tdim} dofs, "
         f"{problem.state.nq} points/cell, {comm.size} rank(s), solver {sc['linear']}")
     return Driver(problem, newton, case["loading"], case["output"], out, log)

@@ -75,6 +75,20 @@ class LinearSolver:
         self.ksp.setFromOptions()
         self.iterations = 0
 
+    def resolve(self, rhs: list[PETSc.Vec], out: list[PETSc.Vec]) -> bool:
+        """Solve with the operator and factors of the last :meth:`solve` (the matrix must
+        not have changed since: PETSc then reuses the factorisation)."""
+        try:
+            for b, x in zip(rhs, out, strict=True):
+                self.ksp.solve(b, x)
+                if self.ksp.getConvergedReason() < 0 or not np.isfinite(x.norm()):
+                    raise PETSc.Error(self.ksp.getConvergedReason())
+        except PETSc.Error:
+            self.ksp.reset()
+            self.ksp.setFromOptions()
+            return False
+        return True
+
     def solve(self, A: PETSc.Mat, rhs: list[PETSc.Vec], out: list[PETSc.Vec]) -> bool:
         """Solve ``A x_i = b_i`` for every right-hand side (one factorisation)."""
         if self.near_nullspace is not None:

@@ -48,6 +48,9 @@ class NewtonOptions:
     auto_switch: int = 2
     #: iteration cap once the secant matrix is used (linear convergence)
     secant_max_iterations: int = 80
+    #: with the secant matrix, assemble and factorise it only every this many iterations
+    #: (1 = every iteration; in between only back-substitutions with the last factors)
+    secant_refactor: int = 1
 
 
 @dataclass
@@ -102,6 +105,7 @@ class Newton:
         max_it = opt.secant_max_iterations if secant else opt.max_iterations
         stalls = 0
         self.switched = False
+        factored_at = None  # iteration of the last secant factorisation still usable
         it = -1
         while it < max_it:
             it += 1
@@ -137,16 +141,26 @@ class Newton:
                 s.q.tangent = "secant"
                 if self._update_state():  # same iterate, secant matrix
                     return StepResult(False, it, lam, res, "material kernel failed at some points")
-            A = s.jacobian()
-            t0 = time.perf_counter()
             minus_r = R.copy()
             minus_r.scale(-1.0)
             rhs = [(minus_r, xD.copy())]
             if control is not None:
                 rhs.append((s.load_direction(lam).copy(),
                             s.bc_increment(0.0, dlam_ref=True).copy()))
-            bs = s.eliminate(A, rhs)
-            ok = self.solver.solve(A, bs, s.du[: len(bs)])
+            # reuse the secant factors: only when no constrained value moves (no lifting)
+            reuse = (secant and factored_at is not None
+                     and it - factored_at < opt.secant_refactor and stalls == 0
+                     and all(s.norm(x.array_r) == 0.0 for _, x in rhs))
+            if reuse:
+                t0 = time.perf_counter()
+                bs = s.constrained_rhs(rhs)
+                ok = self.solver.resolve(bs, s.du[: len(bs)])
+            else:
+                A = s.jacobian()
+                t0 = time.perf_counter()
+                bs = s.eliminate(A, rhs)
+                ok = self.solver.solve(A, bs, s.du[: len(bs)])
+                factored_at = it if secant else None
             s.timers["solve"] += time.perf_counter() - t0
             if not ok:
                 return StepResult(False, it, lam, res, "linear solver failed")

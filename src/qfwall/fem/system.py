@@ -224,6 +224,18 @@ class System:
         A.zeroRowsColumns(rows, 1.0)
         return out
 
+    def constrained_rhs(self, rhs: list[tuple[PETSc.Vec, PETSc.Vec]]) -> list[PETSc.Vec]:
+        """Right-hand sides for a matrix already eliminated by :meth:`eliminate`, when every
+        ``x_D`` is zero (no lifting): ``b`` on free rows, 0 on constrained rows."""
+        out = []
+        for b, _ in rhs:
+            r = self.A.createVecLeft()
+            r.array[:] = b.array_r[: self.own_off[-1]]
+            for idx, _, _ in self._bc_rows()[1]:
+                r.array[idx] = 0.0
+            out.append(r)
+        return out
+
     # --- unknowns --------------------------------------------------------------------------
     def add_increment(self, du: PETSc.Vec, scale: float = 1.0) -> None:
         arr = du.array_r
