@@ -27,9 +27,8 @@ LEVELS = [1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5]
 
 @pytest.mark.parametrize("name", CASES)
 def test_case_file_matches_spec_and_geometry(name):
-    case = resolve_case(load_case(wall_run.DEMOS / f"{name}.toml",
-                                  [f"mesh.geometry='{wall_run.GEOMETRY}'"]))
-    g = load_geometry(case["mesh"]["geometry"])
+    case = resolve_case(load_case(wall_run.DEMOS / f"{name}.toml"))
+    g = load_geometry(wall_run.DEMOS / case["mesh"]["geometry"])
     lay = wall_layout(g)
     # prestress: 4 x 0.5 MN down at the anchor points, held (not x load factor)
     pf = case["point_forces"]
@@ -37,12 +36,24 @@ def test_case_file_matches_spec_and_geometry(name):
     assert np.allclose(sorted(map(tuple, (p["point"] for p in pf))),
                        sorted(map(tuple, lay.points["anchors"])))
     assert np.allclose([p["force"] for p in pf], [[0, -g["anchors"]["force"], 0]] * 4)
-    # horizontal load: 1 MN per unit load factor on the left loading face
-    (t,) = case["tractions"]
+    # horizontal load: 1 MN per unit load factor on the left loading face (alternated: the
+    # left jack pushes for F > 0, the right one for F < 0)
     area = g["top_beam"]["height"] * g["top_beam"]["thickness"]
-    assert t["boundary"] == "loading_left" and t["loaded"]
-    assert np.isclose(t["traction"][0] * area, 1e6) and t["traction"][1:] == [0.0, 0.0]
+    if name == "alternated":
+        left, right = case["tractions"]
+        assert (left["boundary"], left["sign"]) == ("loading_left", "positive")
+        assert (right["boundary"], right["sign"]) == ("loading_right", "negative")
+    else:
+        (left,) = case["tractions"]
+        assert left["boundary"] == "loading_left" and left["sign"] == "both"
+    for t in case["tractions"]:
+        assert t["loaded"]
+        assert np.isclose(t["traction"][0] * area, 1e6) and t["traction"][1:] == [0.0, 0.0]
     mon = {m["name"]: m for m in case["monitors"]}
+    # the force column (N): -(sum of the clamped x reactions)
+    assert (mon["force"]["kind"], mon["force"]["boundary"], mon["force"]["scale"]) == \
+        ("reaction", "clamped", -1.0)
+    assert case["mesh"]["geometry"] == "geometry.toml"  # relative to the case file
     assert np.allclose(mon["u9_u10"]["point"], lay.points["p9"][0])
     assert np.allclose(mon["u9_u10"]["point2"], lay.points["p10"][0])
     assert np.allclose(mon["u8"]["point"], lay.points["p8"][0])
@@ -97,7 +108,8 @@ def short_cycle(tmp_path_factory):
 
 def test_short_cycle_energy_balance(short_cycle):
     c, case = read_run(short_cycle)
-    assert {"u9_u10", "reaction", "w_D_total", "w_mu_total", "w_steel_dissipation",
+    assert np.allclose(c["force"], -c["reaction"], rtol=1e-12)
+    assert {"u9_u10", "force", "reaction", "w_D_total", "w_mu_total", "w_steel_dissipation",
             "u_loading_left", "u_anchors_y"} <= set(c)
     # global equilibrium: -sum of clamped x reactions = applied force, to the Newton tolerance
     # (rtol 1e-3 of the load norms: a few kN)

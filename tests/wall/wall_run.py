@@ -16,15 +16,15 @@ DEMOS = Path(__file__).resolve().parents[2] / "demos" / "wall"
 GEOMETRY = DEMOS / "geometry.toml"
 
 # the CI setting: the coarsest mesh the bar grid allows (every 0.15 m), coarse beams
-FAST = ["mesh.size=0.15", "mesh.beam_size=0.30", f"mesh.geometry='{GEOMETRY}'",
-        "output.png=false"]
+# (mesh.geometry stays the case file's "geometry.toml": resolved against the case's folder)
+FAST = ["mesh.size=0.15", "mesh.beam_size=0.30", "output.png=false"]
 
 
 def run(case: str | Path, out: Path, sets: list[str] | None = None, drop: tuple = ()):
     data = load_case(case, FAST + list(sets or []))
     for key in drop:
         data.pop(key, None)
-    return run_case(resolve_case(data), Path(out))
+    return run_case(resolve_case(data), Path(out), base_dir=Path(case).parent)
 
 
 if __name__ == "__main__":
