@@ -133,12 +133,6 @@ class System:
         d.axpy(1.0, self.f_pos if lam >= 0.0 else self.f_neg)
         return d
 
-    def external(self, lam: float) -> PETSc.Vec:
-        """Loaded part of the external force, ``lambda f_ref + max/min(lambda, 0) f_pos/neg``."""
-        d = self.load_direction(lam)
-        d.scale(lam)
-        return d
-
     def _bc_rows(self) -> tuple[np.ndarray, list]:
         """Owned global rows of all Dirichlet dofs, and (system-local owned index, bc, mask)."""
         if getattr(self, "_rows", None) is None:
