@@ -3,11 +3,12 @@
 Unknowns ``[u, *extra]`` (extra fields from couplings, see :mod:`qfwall.fem.coupling`).
 The continuum part is ``f_int = int sig(eps(u)) : eps(v) dx`` with ``sig`` and the tangent
 from the quadrature state (:mod:`qfwall.fem.state`); the external force is
-``f_ext = lambda f_ref + f_fixed`` (tractions and point forces scaled by the load factor,
-plus prestress held constant). Dirichlet conditions ``u_D = lambda g_ref + g_fixed`` are
-imposed on the Newton increment by row/column elimination after all contributions
-(``MatZeroRowsColumns`` with a manual lifting ``b -= A x_D``), so couplings may add on
-constrained dofs freely.
+``f_ext = lambda f_ref + max(lambda, 0) f_pos + min(lambda, 0) f_neg + f_fixed``
+(tractions and point forces scaled by the load factor, one-sided loads such as a jack that
+only pushes, plus prestress held constant). Dirichlet conditions
+``u_D = lambda g_ref + g_fixed`` are imposed on the Newton increment by row/column
+elimination after all contributions (``MatZeroRowsColumns`` with a manual lifting
+``b -= A x_D``), so couplings may add on constrained dofs freely.
 """
 
 from __future__ import annotations
