@@ -91,7 +91,8 @@ def main(args: argparse.Namespace) -> int:
         print(f"  {'PETSc':12s} {ver}  scalar={scalar}  MUMPS={'yes' if mumps else 'NO'}")
         from mpi4py import MPI
 
-        print(f"  {'MPI library':12s} {MPI.Get_library_version().splitlines()[0].strip()}")
+        mpi_lib = MPI.Get_library_version().replace("\x00", "").splitlines()[0].strip()
+        print(f"  {'MPI library':12s} {mpi_lib}")
         import numba
 
         print(f"  {'numba cache':12s} {os.environ.get('NUMBA_CACHE_DIR', '(default)')}"
