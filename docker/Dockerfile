@@ -27,4 +27,4 @@ RUN pip install --no-deps --no-build-isolation --break-system-packages /opt/qfwa
  && qfwall --version
 
 WORKDIR /opt/qfwall
-CMD ["sh", "-c", "qfwall run demos/wall/monotonic.toml --out /out/wall-monotonic"]
+CMD ["qfwall", "run", "demos/bar_tension.toml", "--out", "/out/bar-tension"]
