@@ -63,7 +63,13 @@ def main(argv: list[str] | None = None) -> int:
     sub = argparse.ArgumentParser(prog=f"qfwall {name}", description=commands[name][1])
     module.configure(sub)
     args = sub.parse_args(argv[1:])
-    return int(module.main(args) or 0)
+    from qfwall.cases.config import CaseError
+
+    try:
+        return int(module.main(args) or 0)
+    except CaseError as exc:  # bad input: one clear line, no traceback
+        print(f"qfwall {name}: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -69,3 +69,14 @@ def test_dump_toml_round_trip():
             "materials": {"web": {"E": 3e10, "sub": {"x": 1}}},
             "loading": {"segments": [{"to": 1.0, "steps": 5}, {"to": -1.0, "steps": 7}]}}
     assert tomllib.loads(dump_toml(data)) == data
+
+
+def test_cli_reports_bad_keys_without_traceback(tmp_path):
+    import subprocess
+
+    case = tmp_path / "c.toml"
+    case.write_text("[material]\nE = 30e9\n")
+    r = subprocess.run(["qfwall", "point", str(case), "--out", str(tmp_path / "o"),
+                        "--set", "mesh.sise=1"], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert "unknown key 'mesh'" in r.stderr and "Traceback" not in r.stderr
