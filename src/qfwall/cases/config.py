@@ -135,15 +135,20 @@ def merge(base: dict, extra: Mapping) -> dict:
     return out
 
 
-def load_case(path: str | Path, overrides: list[str] | None = None) -> dict:
-    """Read a TOML case file and apply ``--set`` overrides (not yet validated)."""
+def read_toml(path: str | Path, missing: str) -> dict:
+    """Parse a TOML file; ``missing`` is the error text when it does not exist."""
     path = Path(path)
     if not path.is_file():
-        raise CaseError(f"case file {str(path)!r} not found")
+        raise CaseError(missing)
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise CaseError(f"{path}: invalid TOML: {exc}") from exc
+
+
+def load_case(path: str | Path, overrides: list[str] | None = None) -> dict:
+    """Read a TOML case file and apply ``--set`` overrides (not yet validated)."""
+    data = read_toml(path, f"case file {str(path)!r} not found")
     return merge(data, parse_overrides(overrides))
 
 

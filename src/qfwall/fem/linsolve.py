@@ -81,6 +81,7 @@ class LinearSolver:
         try:
             for b, x in zip(rhs, out, strict=True):
                 self.ksp.solve(b, x)
+                self.iterations = self.ksp.getIterationNumber()
                 if self.ksp.getConvergedReason() < 0 or not np.isfinite(x.norm()):
                     raise PETSc.Error(self.ksp.getConvergedReason())
         except PETSc.Error:
@@ -94,14 +95,4 @@ class LinearSolver:
         if self.near_nullspace is not None:
             A.setNearNullSpace(self.near_nullspace)
         self.ksp.setOperators(A)
-        try:
-            for b, x in zip(rhs, out, strict=True):
-                self.ksp.solve(b, x)
-                self.iterations = self.ksp.getIterationNumber()
-                if self.ksp.getConvergedReason() < 0 or not np.isfinite(x.norm()):
-                    raise PETSc.Error(self.ksp.getConvergedReason())
-        except PETSc.Error:
-            self.ksp.reset()
-            self.ksp.setFromOptions()
-            return False
-        return True
+        return self.resolve(rhs, out)

@@ -17,7 +17,6 @@ chain of mesh edges and every point a mesh vertex, for any element size (see
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -114,17 +113,11 @@ class WallLayout:
 def load_geometry(path: str | Path, overrides: dict | None = None) -> dict:
     """Read and validate a geometry TOML file; ``overrides`` (nested dict) win. ``path = ""``
     gives the schema defaults (the values of ``demos/wall/geometry.toml``)."""
-    from qfwall.cases.config import merge
+    from qfwall.cases.config import merge, read_toml
 
     if str(path) == "":
         return resolve(overrides or {}, GEOMETRY_SCHEMA, "geometry")
-    path = Path(path)
-    if not path.is_file():
-        raise CaseError(f"mesh.geometry = {str(path)!r}: geometry file not found")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise CaseError(f"{path}: invalid TOML: {exc}") from exc
+    data = read_toml(path, f"mesh.geometry = {str(path)!r}: geometry file not found")
     return resolve(merge(data, overrides or {}), GEOMETRY_SCHEMA, "geometry")
 
 
