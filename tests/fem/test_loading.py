@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 from conftest import bar_case
 
+from qfwall.cases.run import run_case
+
 FAST = ["output.png=false", "output.fields=false"]
 
 
@@ -76,3 +78,118 @@ def test_line_search_reaches_the_same_equilibria(run):
     assert len(common) >= 8 and max(common) > 0.1  # beyond the peak (lambda ~ 0.076)
     for lam in common:
         assert b[lam] == pytest.approx(a[lam], abs=1e-6 * peak)
+
+
+# --- indirect control with load-level targets -----------------------------------------------
+def _force_bar(sets: list[str], length: float = 0.2, monitor: str = "u_end") -> dict:
+    """The bar pulled by a traction of 1 MPa per unit load factor on xmax (instead of the
+    prescribed end displacement), indirect control on ``monitor``."""
+    weak = 0.5 * length + 0.003
+
+    def edit(data):
+        data["dirichlet"].pop(3)
+        data["tractions"] = [{"boundary": "xmax", "traction": [1e6, 0.0, 0.0]}]
+        data["monitors"] = [{"name": "u_end", "kind": "point",
+                             "point": [length, 0.02, 0.02]},
+                            {"name": "opening", "kind": "relative",
+                             "point": [weak + 0.017, 0.0, 0.0], "point2": [weak - 0.003, 0, 0]}]
+
+    return bar_case(FAST + [f"mesh.length=[{length}, 0.04, 0.04]",
+                            f"mesh.regions.weak.box=[{weak}, 0, 0, {weak}, 0.04, 0.04]",
+                            "loading.control=indirect", f"loading.monitor={monitor}",
+                            "loading.reaction_boundary=xmin", "loading.min_increment=1e-12",
+                            *sets], edit=edit)
+
+
+def _curve(d, x: str = "control") -> tuple[np.ndarray, np.ndarray]:
+    return (np.array([r[x] for r in d.rows]), np.array([r["load_factor"] for r in d.rows]))
+
+
+@pytest.fixture(scope="module")
+def plain_indirect():
+    """The force-loaded softening bar under plain indirect control of u_end to 2e-4 m."""
+    return run_case(_force_bar(["loading.history=[0.0, 2e-4]", "loading.increment=1e-6",
+                                "loading.max_increment=4e-6", "loading.stop_fraction=0.05"]),
+                    None)
+
+
+def test_load_targets_beyond_the_peak_equal_plain_indirect(plain_indirect):
+    """A level above the peak is never reached: with the same monitor increments every row
+    equals plain indirect control (the monitor only advances), and the limit point is
+    reported at the peak."""
+    d = run_case(_force_bar(["loading.targets=load", "loading.history=[0.0, 10.0]",
+                             "loading.increment=1e-6", "loading.max_increment=4e-6",
+                             "loading.stop_fraction=0.05"]), None)
+    (c0, l0), (c1, l1) = _curve(plain_indirect), _curve(d)
+    assert l1.max() < 10.0 and c1.size == c0.size
+    np.testing.assert_allclose(c1, c0, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(l1, l0, rtol=1e-9, atol=1e-9 * l0.max())
+    k = int(np.argmax(l1))
+    assert [s for s, _, _ in d.limit_points] == [int(d.rows[k]["step"])]
+    # the traction is applied: global equilibrium (reaction on xmin = -lambda x 1 MPa x A)
+    R = np.array([r["reaction"] for r in d.rows])
+    np.testing.assert_allclose(R, -1e6 * 0.04**2 * l1, rtol=1e-6, atol=1e-3)
+
+
+def test_load_targets_land_exactly_on_the_levels(plain_indirect):
+    """Cycles to 50 % and 90 % of the peak: every vertex is hit exactly (landing step under
+    load control), the loading branches lie on the plain indirect curve, and without closure
+    the unloading is secant (u_end back to 0 at lambda = 0, no damage dissipated)."""
+    c0, l0 = _curve(plain_indirect)
+    k = int(np.argmax(l0))
+    peak = l0[k]
+    lv = [round(0.5 * peak, 6), round(0.9 * peak, 6)]
+    d = run_case(_force_bar(["loading.targets=load", f"loading.history=[0.0, {lv[0]}, 0.0, "
+                             f"{lv[1]}, 0.0]", "loading.increment=2e-6",
+                             "loading.max_increment=8e-6", "loading.stop_fraction=0.0"]), None)
+    c, lam = _curve(d)
+    wD = np.array([r["w_D_total"] for r in d.rows])
+    turns = [i for i in range(1, lam.size - 1)
+             if (lam[i] - lam[i - 1]) * (lam[i + 1] - lam[i]) < 0]
+    assert [lam[i] for i in turns] == [lv[0], 0.0, lv[1]]  # exactly the levels
+    assert lam[-1] == 0.0 and d.limit_points == []
+    assert np.abs(c[[turns[1], -1]]).max() < 1e-6 * c.max()  # secant unloading to the origin
+    unload = np.flatnonzero(np.diff(lam) < 0)
+    np.testing.assert_allclose(wD[unload + 1], wD[unload], rtol=1e-10, atol=1e-14)
+    # loading branches up to the first level: on the plain indirect curve
+    first = slice(0, turns[0] + 1)
+    ref = np.interp(c[first], c0[: k + 1], l0[: k + 1])
+    np.testing.assert_allclose(lam[first], ref, rtol=0, atol=2e-3 * peak)
+
+
+@pytest.mark.parametrize("at_limit", ["next", "stop"])
+def test_load_targets_unreachable_level(plain_indirect, at_limit):
+    """A level above the peak: the segment (next) or the run (stop) ends once lambda has
+    dropped by limit_drop x the range; `next` then unloads to 0 exactly."""
+    c0, l0 = _curve(plain_indirect)
+    d = run_case(_force_bar(["loading.targets=load", "loading.history=[0.0, 10.0, 0.0]",
+                             "loading.increment=1e-6", "loading.max_increment=4e-6",
+                             f"loading.at_limit={at_limit}", "loading.limit_drop=0.2",
+                             "loading.stop_fraction=0.0"]), None)
+    c, lam = _curve(d)
+    k = int(np.argmax(lam))
+    assert lam[k] == pytest.approx(l0.max(), rel=1e-9) and len(d.limit_points) == 1
+    i_end = k + int(np.argmax(np.diff(c[k:]) < 0)) if at_limit == "next" else lam.size - 1
+    # ended at the first row 20 % below the peak
+    assert lam[i_end] < 0.8 * lam[k] <= lam[k:i_end].min()
+    if at_limit == "next":
+        assert lam[-1] == 0.0 and np.all(np.diff(c[i_end:]) < 0)
+    else:
+        assert i_end == lam.size - 1
+
+
+def test_load_targets_through_a_snap_back():
+    """A 1 m force-loaded bar snaps back (L ft^2 / 2E = 135 J/m^2 > G_F, see the test above):
+    controlling the crack opening with a force level above the peak traces the descending
+    branch while u_end decreases; every row equals plain indirect control."""
+    sets = ["loading.increment=5e-7", "loading.max_increment=4e-6",
+            "loading.stop_fraction=0.05"]
+    ref = run_case(_force_bar(sets + ["loading.history=[0.0, 1.2e-4]"], 1.0, "opening"), None)
+    d = run_case(_force_bar(sets + ["loading.targets=load", "loading.history=[0.0, 10.0]"],
+                            1.0, "opening"), None)
+    (c0, l0), (c1, l1) = _curve(ref), _curve(d)
+    np.testing.assert_allclose(c1, c0, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(l1, l0, rtol=1e-9, atol=1e-9 * l0.max())
+    u = np.array([r["u_end"] for r in d.rows])
+    k = int(np.argmax(l1))
+    assert u[k + 1:].min() < 0.8 * u[k] and np.all(np.diff(c1) > 0)

@@ -108,13 +108,29 @@ SCHEMA = {
                        "`loading.monitor` follows history and the load factor is an unknown",
                        str, choices=("load", "indirect")),
         "monitor": Key("", "controlled monitor (indirect control)", str),
+        "targets": Key("control", "indirect control: control = the history gives monitor "
+                       "values; load = the history gives load-factor levels, each step advances "
+                       "the monitor in the direction that moves the load factor toward the next "
+                       "level (through limit points), the last step of a segment lands on the "
+                       "level under load control", str, choices=("control", "load")),
+        "at_limit": Key("follow", "targets = load, once the load factor has fallen below its "
+                        "extreme of the segment by limit_drop x the segment's range (the level "
+                        "is beyond a limit point): follow = go on along the descending branch, "
+                        "next = end the segment there, stop = end the run", str,
+                        choices=("follow", "next", "stop")),
+        "limit_drop": Key(0.1, "targets = load: drop of the load factor below the segment's "
+                          "extreme, as a fraction of the segment's range, that makes the level "
+                          "unreachable (at_limit)", float, check=in_range(0.0, 1.0, True, False)),
         "history": Key([0.0, 1.0], "vertices of the piecewise-linear history of the controlled "
-                       "quantity (e.g. [0,1,0,2] cyclic, [0,1,-1,2,-2] alternated)", list),
-        "increment": Key(0.02, "initial increment of the controlled quantity", float,
+                       "quantity (e.g. [0,1,0,2] cyclic, [0,1,-1,2,-2] alternated); load-factor "
+                       "levels with targets = load", list),
+        "increment": Key(0.02, "initial increment of the controlled quantity (monitor units "
+                         "under indirect control, also with targets = load)", float,
                          check=positive),
-        "min_increment": Key(1e-6, "smallest increment before the run fails", float,
-                             check=positive),
-        "max_increment": Key(0.0, "largest increment; 0 = no limit", float, check=non_negative),
+        "min_increment": Key(1e-6, "smallest increment before the run fails (same units as "
+                             "increment)", float, check=positive),
+        "max_increment": Key(0.0, "largest increment (same units as increment); 0 = no limit",
+                             float, check=non_negative),
         "grow": Key(1.5, "increment factor after a fast step", float, check=positive),
         "fast_iterations": Key(4, "a step with at most this many Newton iterations is fast", int,
                                check=non_negative),

@@ -11,6 +11,19 @@ the committed state and retried with half the increment (logged), at most ``max_
 in a row and never below ``min_increment``. A converged step whose largest damage increment
 exceeds ``max_damage_increment`` is treated as failed too: near a peak a large step can
 converge to a spurious equilibrium (several crack bands) that small steps never reach.
+
+Load-level targets (``control = "indirect"``, ``targets = "load"``): the vertices are load
+factor levels, but every step is solved under indirect control: the monitor advances by the
+increment (monitor units) in the direction ``m`` that moves ``lambda`` toward the vertex
+(``m = sign(vertex - lambda)`` times ``s``, ``s = +1`` when the monitor grows with the load;
+the first step of a segment that moves ``lambda`` away flips ``s``). ``lambda`` may decrease
+while the monitor advances (a limit point: logged); the segment ends when ``lambda`` reaches
+the vertex: a step whose ``lambda`` crosses it (or whose linear prediction from the last
+step's ``d lambda / d c`` does) is replaced by a load-controlled step to the vertex exactly;
+if that fails, the monitor increment shrinks to land short of it by interpolation. When
+``lambda`` falls below its extreme of the segment by ``limit_drop`` x the segment's range,
+the vertex is taken as unreachable: ``at_limit = "stop"`` ends the run, ``"next"`` ends the
+segment there (e.g. unload), ``"follow"`` goes on along the descending branch.
 """
 
 from __future__ import annotations
@@ -55,6 +68,10 @@ class Driver:
                                  f"relative monitor; defined: {', '.join(problem.monitors)}")
             m = problem.monitors[name]
             self.control = Control(m.rows, m.weights, 0.0)
+        self.load_targets = self.control is not None and loading.get("targets") == "load"
+        #: (step, lambda, monitor) of every limit point passed with load-level targets
+        self.limit_points: list[tuple[int, float, float]] = []
+        self.s = 1.0  # sign of d(monitor)/d(lambda) on loading branches (load-level targets)
         self.rows: list[dict] = []
         self.cuts_total = 0
 
@@ -111,6 +128,7 @@ class Driver:
             meta = load_checkpoint(ckpt, p, self.couplings)
             step, seg, lam, cval = int(meta["step"]), int(meta["seg"]), meta["lam"], meta["c"]
             inc, peak, past_peak = meta["inc"], meta["peak"], bool(meta["past_peak"])
+            self.s = meta.get("s", 1.0)
             self.log(f"restart from checkpoint at step {step} (load factor {lam:.6g})")
             append = True
             if rank == 0:
@@ -149,27 +167,34 @@ class Driver:
                     self._value(p.monitors[lc["monitor"]], self._u())
                 emit(self._row(0, res.lam, cval, res.iterations, 0))
             nseg = self.history.size - 1
+            sg = self._segment(lam, 0) if self.load_targets else None
             while seg < nseg:
                 if lc["max_steps"] and step >= lc["max_steps"]:
                     self.log(f"stop: loading.max_steps = {lc['max_steps']} reached")
                     break
                 end = float(self.history[seg + 1])
-                direction = np.sign(end - cval)
+                direction = np.sign(end - (lam if self.load_targets else cval))
                 if direction == 0:
                     seg += 1
                     continue
+                if self.load_targets and sg["seg"] != seg:
+                    sg = self._segment(lam, seg)
                 cuts = 0
                 snap = self._snapshot()
                 while True:
-                    target = cval + direction * inc
-                    last = (target - end) * direction >= -1e-12 * max(abs(end), inc)
-                    if last:
-                        target = end
-                    if self.control is None:
-                        res = self.newton.step(target, None)
+                    if self.load_targets:
+                        res, target, last, inc = self._load_target_attempt(
+                            sg, lam, cval, end, direction, inc, snap)
                     else:
-                        self.control.target = target
-                        res = self.newton.step(lam, self.control)
+                        target = cval + direction * inc
+                        last = (target - end) * direction >= -1e-12 * max(abs(end), inc)
+                        if last:
+                            target = end
+                        if self.control is None:
+                            res = self.newton.step(target, None)
+                        else:
+                            self.control.target = target
+                            res = self.newton.step(lam, self.control)
                     if res.converged:
                         dD = self._damage_increment()
                         if dD <= lc["max_damage_increment"] or not lc["max_damage_increment"] \
@@ -191,6 +216,7 @@ class Driver:
                                         f"or cuts > {lc['max_cuts']})")
                 self._commit()
                 step += 1
+                lam_prev, c_prev = lam, cval
                 lam, cval = res.lam, target
                 if last:
                     seg += 1
@@ -198,6 +224,12 @@ class Driver:
                 emit(row)
                 if res.iterations <= lc["fast_iterations"] and cuts == 0:
                     inc = min(inc * lc["grow"], lc["max_increment"] or np.inf)
+                if self.load_targets and not last:
+                    action = self._track_limit(sg, step, lam_prev, c_prev, lam, cval, direction)
+                    if action == "stop":
+                        break
+                    if action == "next":
+                        seg += 1
                 r = abs(row["reaction"])
                 if r > peak:
                     peak = r
@@ -207,7 +239,7 @@ class Driver:
                 if ckpt is not None and every and step % every == 0:
                     save_checkpoint(ckpt, p, self.couplings,
                                     {"step": step, "seg": seg, "lam": lam, "c": cval, "inc": inc,
-                                     "peak": peak, "past_peak": past_peak})
+                                     "peak": peak, "past_peak": past_peak, "s": self.s})
                 if lc["stop_fraction"] > 0 and past_peak and r < lc["stop_fraction"] * peak:
                     self.log(f"stop: |reaction| {r:.4g} < {lc['stop_fraction']} x peak {peak:.4g}")
                     break
@@ -219,9 +251,87 @@ class Driver:
         t = self._timers()
         total = time.perf_counter() - t_run
         self.log("timers (s, this rank): " + " ".join(f"{k} {t[k]:.3f}" for k in PHASES)
-                 + f" total {total:.3f}; steps {step}, cuts {self.cuts_total}")
+                 + f" total {total:.3f}; steps {step}, cuts {self.cuts_total}"
+                 + (f", limit points {len(self.limit_points)}" if self.load_targets else ""))
         self.timers = {**t, "total": total}
         return self.rows
+
+    # --- load-level targets ------------------------------------------------------------
+    def _segment(self, lam: float, seg: int) -> dict:
+        """Bookkeeping of one segment: start and extreme of lambda, last slope, flags."""
+        return {"seg": seg, "lam0": lam, "ext": lam, "ext_step": None, "slope": None,
+                "first": True, "flipped": False, "in_limit": False}
+
+    def _load_target_attempt(self, sg: dict, lam: float, cval: float, end: float,
+                             direction: float, inc: float, snap) -> tuple:
+        """One attempt of a step toward the load level ``end``: ``(result, monitor value,
+        last, increment)`` (see the module docstring)."""
+        newton, ctrl = self.newton, self.control
+        mdir = direction * self.s
+        slope = sg["slope"]
+        pred = lam + slope * mdir * inc if slope is not None else None
+        if pred is None or (pred - end) * direction < 0:
+            ctrl.target = cval + mdir * inc
+            res = newton.step(lam, ctrl)
+            if not res.converged:
+                return res, ctrl.target, False, inc
+            moved = (res.lam - lam) * direction
+            if sg["first"] and not sg["flipped"] and moved < 0:
+                # the monitor decreases as lambda grows: flip s and redo the step
+                self._revert(snap)
+                sg["flipped"] = True
+                self.s = -self.s
+                self.log(f"load-level targets: lambda moved away from {end:g} with the monitor "
+                         f"{'increasing' if mdir > 0 else 'decreasing'}: monitor direction "
+                         "flipped")
+                return self._load_target_attempt(sg, lam, cval, end, direction, inc, snap)
+            if (res.lam - end) * direction < 0:
+                return res, ctrl.target, False, inc
+            pred = res.lam
+            self._revert(snap)
+        # the step would reach or cross the vertex: land on it under load control
+        res = newton.step(end, None)
+        if res.converged:
+            return res, self._value(self.p.monitors[self.lc["monitor"]], self._u()), True, inc
+        self._revert(snap)
+        frac = (end - lam) / (pred - lam) if pred != lam else 0.5
+        new_inc = inc * 0.9 * min(max(frac, 0.05), 1.0)
+        self.log(f"load-level targets: landing on {end:g} under load control failed "
+                 f"({res.reason}); monitor increment {inc:.4g} -> {new_inc:.4g}")
+        sg["slope"] = None  # retry under indirect control
+        ctrl.target = cval + mdir * new_inc
+        res = newton.step(lam, ctrl)
+        if res.converged and (res.lam - end) * direction >= 0:  # crossed again
+            res.converged, res.reason = False, "crossed the load level again"
+        return res, ctrl.target, False, new_inc
+
+    def _track_limit(self, sg: dict, step: int, lam0: float, c0: float, lam: float,
+                     cval: float, direction: float) -> str:
+        """Slope, extreme of lambda and limit points after a committed step; returns
+        ``"stop"`` / ``"next"`` when the vertex is taken as unreachable, else ``""``."""
+        lc = self.lc
+        sg["first"] = False
+        sg["slope"] = (lam - lam0) / (cval - c0) if cval != c0 else None
+        if (lam - sg["ext"]) * direction > 0:
+            if sg["in_limit"]:
+                self.log(f"load-level targets: step {step}: lambda {lam:.6g} above the limit "
+                         f"point {sg['ext']:.6g} again")
+            sg.update(ext=lam, ext_step=step, in_limit=False)
+            return ""
+        if not sg["in_limit"]:
+            sg["in_limit"] = True
+            self.limit_points.append((step - 1, lam0, c0))
+            self.log(f"load-level targets: limit point at step {step - 1} (lambda {lam0:.6g}, "
+                     f"monitor {c0:.6g}): lambda decreases while the monitor advances")
+        drop = (sg["ext"] - lam) * direction
+        span = abs(sg["ext"] - sg["lam0"])
+        if lc["at_limit"] != "follow" and span > 0 and drop > lc["limit_drop"] * span:
+            self.log(f"load-level targets: lambda {lam:.6g} is {drop:.4g} below the extreme "
+                     f"{sg['ext']:.6g} of the segment (> loading.limit_drop {lc['limit_drop']} x "
+                     f"{span:.4g}): vertex {self.history[sg['seg'] + 1]:g} taken as "
+                     f"unreachable, at_limit = {lc['at_limit']}")
+            return lc["at_limit"]
+        return ""
 
     def _damage_increment(self) -> float:
         """Largest damage increment of the trial state over all points and ranks."""
