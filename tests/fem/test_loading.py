@@ -131,17 +131,20 @@ def test_load_targets_beyond_the_peak_equal_plain_indirect(plain_indirect):
     np.testing.assert_allclose(R, -1e6 * 0.04**2 * l1, rtol=1e-6, atol=1e-3)
 
 
-def test_load_targets_land_exactly_on_the_levels(plain_indirect):
+@pytest.mark.parametrize("tangent", ["consistent", "secant", "auto"])
+def test_load_targets_land_exactly_on_the_levels(plain_indirect, tangent):
     """Cycles to 50 % and 90 % of the peak: every vertex is hit exactly (landing step under
     load control), the loading branches lie on the plain indirect curve, and without closure
-    the unloading is secant (u_end back to 0 at lambda = 0, no damage dissipated)."""
+    the unloading is secant (u_end back to 0 at lambda = 0, no damage dissipated); with the
+    consistent, secant and auto Newton matrices."""
     c0, l0 = _curve(plain_indirect)
     k = int(np.argmax(l0))
     peak = l0[k]
     lv = [round(0.5 * peak, 6), round(0.9 * peak, 6)]
     d = run_case(_force_bar(["loading.targets=load", f"loading.history=[0.0, {lv[0]}, 0.0, "
                              f"{lv[1]}, 0.0]", "loading.increment=2e-6",
-                             "loading.max_increment=8e-6", "loading.stop_fraction=0.0"]), None)
+                             "loading.max_increment=8e-6", "loading.stop_fraction=0.0",
+                             f"solver.tangent={tangent}"]), None)
     c, lam = _curve(d)
     wD = np.array([r["w_D_total"] for r in d.rows])
     turns = [i for i in range(1, lam.size - 1)
