@@ -16,7 +16,13 @@ sys.path.insert(0, str(Path(__file__).parent))
 import wall_run  # noqa: E402
 
 from qfwall.cases.config import load_case  # noqa: E402
-from qfwall.cases.report import energy_table, force_of, half_cycles, read_run  # noqa: E402
+from qfwall.cases.report import (  # noqa: E402
+    energy_table,
+    force_of,
+    half_cycles,
+    history_column,
+    read_run,
+)
 from qfwall.cases.report import main as report_main  # noqa: E402
 from qfwall.cases.run import resolve_case  # noqa: E402
 from qfwall.fem.meshes.wall_geometry import load_geometry, wall_layout  # noqa: E402
@@ -59,7 +65,10 @@ def test_case_file_matches_spec_and_geometry(name):
     assert np.allclose(mon["u8"]["point"], lay.points["p8"][0])
     assert case["dirichlet"][0]["boundary"] == "clamped"
     assert case["loading"]["reaction_boundary"] == "clamped"
-    h = case["loading"]["history"]
+    lc = case["loading"]
+    # the history gives force levels (MN); every step advances u9_u10 toward the next one
+    assert (lc["control"], lc["targets"], lc["monitor"]) == ("indirect", "load", "u9_u10")
+    h = lc["history"]
     if name == "monotonic":
         assert h == [0.0, 5.0]
     elif name == "cyclic":
@@ -101,8 +110,8 @@ def short_cycle(tmp_path_factory):
     """One load-unload cycle to 0.3 MN at the CI size (the web starts cracking at ~0.1 MN)."""
     out = tmp_path_factory.mktemp("wall") / "cycle"
     wall_run.run(wall_run.DEMOS / "cyclic.toml", out,
-                 ["loading.history=[0.0, 0.3, 0.0]", "loading.increment=0.1",
-                  "loading.max_increment=0.1"])
+                 ["loading.history=[0.0, 0.3, 0.0]", "loading.increment=3e-5",
+                  "loading.max_increment=3e-5"])
     return out
 
 
@@ -115,7 +124,10 @@ def test_short_cycle_energy_balance(short_cycle):
     # (rtol 1e-3 of the load norms: a few kN)
     err = np.abs(force_of(c) - 1e6 * c["load_factor"]).max()
     assert err < 5e3, err
-    assert half_cycles(c["control"]) == [(0, len(c["step"]) - 1)]
+    # the force levels are reached exactly (landing steps under force control)
+    lam = c["load_factor"]
+    assert lam.max() == 0.3 and lam[-1] == 0.0 and np.all(np.diff(c["control"])[:2] > 0)
+    assert half_cycles(history_column(c, case)) == [(0, len(c["step"]) - 1)]
     (row,) = energy_table(c, case)
     assert row["dissipated_damage"] > 0  # the cycle cracks the web
     assert row["balance_error"] < 0.01, row
@@ -136,8 +148,8 @@ def test_report_writes_figures(short_cycle):
 @pytest.mark.mpi
 def test_monotonic_same_curve_on_two_ranks(tmp_path):
     """The first steps of the monotonic case (random eps0 keyed by global cell index)."""
-    sets = ["loading.history=[0.0, 0.5]", "loading.increment=0.0625",
-            "loading.max_increment=0.0625", "loading.max_steps=4", "output.fields=false"]
+    sets = ["loading.history=[0.0, 0.5]", "loading.increment=1.5e-5",
+            "loading.max_increment=1.5e-5", "loading.max_steps=4", "output.fields=false"]
     curves = {}
     for n in (1, 2):
         out = tmp_path / f"r{n}"

@@ -107,11 +107,20 @@ def internal_work(c: dict[str, np.ndarray], i0: int, i1: int) -> float:
     return float(sum(c[k][i1] - c[k][i0] for k in keys))
 
 
+def history_column(c: dict[str, np.ndarray], case: dict) -> np.ndarray:
+    """The quantity that follows ``loading.history``: the load factor under load control or
+    with load-level targets (``loading.targets = "load"``), else the ``control`` column."""
+    lc = case.get("loading", {})
+    if lc.get("control", "load") == "load" or lc.get("targets", "control") == "load":
+        return c["load_factor"]
+    return c["control"]
+
+
 def energy_table(c: dict[str, np.ndarray], case: dict) -> list[dict]:
     """One row per half-cycle (see module docstring)."""
     F, u = force_of(c), c["u9_u10"]
     rows = []
-    for k, (i0, i1) in enumerate(half_cycles(c["control"])):
+    for k, (i0, i1) in enumerate(half_cycles(history_column(c, case))):
         sl = slice(i0, i1 + 1)
         j = i0 + int(np.argmax(np.abs(F[sl])))
         row = {"half_cycle": k + 1, "step_start": int(c["step"][i0]),
@@ -244,6 +253,36 @@ def web_map(folder: Path, step: int, case: dict) -> dict[str, np.ndarray]:
     return out
 
 
+def web_stress_state(folder: Path, step: int, case: dict) -> dict[str, float]:
+    """Where the web is damaged and how it is stressed at a written step: volume fractions
+    of the web with ``D > 0.5`` (``damaged``), of those the part whose most compressive
+    principal stress exceeds in magnitude 3 x the largest (``compressed``: a strut, crushing
+    side) vs the rest (tension cracks), and the volume-weighted 1 % quantile and minimum of
+    the most compressive principal stress ``sig_3`` (Pa) over the web."""
+    import h5py
+
+    with h5py.File(folder / "fields.h5", "r") as f:
+        X = f["Mesh/mesh/geometry"][...]
+        T = f["Mesh/mesh/topology"][...]
+        mat = f[f"Function/material/{step}"][:, 0]
+        D = f[f"Function/D/{step}"][:, 0]
+        sig = f[f"Function/sig/{step}"][...].reshape(-1, 3, 3)
+    web = np.isclose(mat, _web_material(case))
+    xc = X[T[web]]
+    vol = np.prod(xc.max(axis=1) - xc.min(axis=1), axis=1)  # axis-aligned hexahedra
+    s = np.linalg.eigvalsh(0.5 * (sig[web] + sig[web].transpose(0, 2, 1)))
+    s1, s3 = s[:, -1], s[:, 0]
+    dmg = D[web] > 0.5
+    comp = dmg & (s3 < 0) & (-s3 > 3.0 * np.maximum(s1, 0.0))
+    order = np.argsort(s3)
+    cum = np.cumsum(vol[order]) / vol.sum()
+    return {"damaged": float(vol[dmg].sum() / vol.sum()),
+            "compressed": float(vol[comp].sum() / vol.sum()),
+            "tension": float(vol[dmg & ~comp].sum() / vol.sum()),
+            "sig3_q01": float(s3[order][np.searchsorted(cum, 0.01)]),
+            "sig3_min": float(s3.min()), "sig1_max": float(s1.max())}
+
+
 def plot_crack(folder: Path, step: int, force: float, case: dict, png: Path) -> None:
     import matplotlib.pyplot as plt
 
@@ -316,6 +355,39 @@ def summary(c: dict[str, np.ndarray], rows: list[dict]) -> list[str]:
     return lines
 
 
+def peak_lines(folder: Path, c: dict[str, np.ndarray], case: dict) -> list[str]:
+    """Web stress state (:func:`web_stress_state`) at the written step nearest the peak
+    force, and at the last written step when the run went past the peak."""
+    F = force_of(c)
+    k = int(np.argmax(np.abs(F)))
+    out = []
+    for label, i in (("peak", k), ("end", F.size - 1)):
+        if label == "end" and i == k:
+            continue
+        step = nearest_written_step(folder, c, float(abs(F[i])) if label == "peak" else 0.0) \
+            if label == "peak" else _last_written(folder)
+        if step is None:
+            continue
+        j = int(np.flatnonzero(c["step"].astype(int) == step)[0])
+        st = web_stress_state(folder, step, case)
+        out.append(f"web at the {label} (step {step}, {1e-6 * F[j]:.3f} MN): D > 0.5 in "
+                   f"{st['damaged']:.1%} of the web ({st['tension']:.1%} tension cracks, "
+                   f"{st['compressed']:.1%} compression-dominated), sig_3 1 % quantile "
+                   f"{1e-6 * st['sig3_q01']:.2f} MPa, min {1e-6 * st['sig3_min']:.2f} MPa, "
+                   f"sig_1 max {1e-6 * st['sig1_max']:.2f} MPa")
+    return out
+
+
+def _last_written(folder: Path) -> int | None:
+    import h5py
+
+    h5 = folder / "fields.h5"
+    if not h5.is_file():
+        return None
+    with h5py.File(h5, "r") as f:
+        return max(int(k) for k in f["Function/D"].keys())
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("dir", help="run folder (qfwall run ... --out DIR)")
     parser.add_argument("--compare", nargs="*", default=[], metavar="DIR",
@@ -354,6 +426,7 @@ def main(args: argparse.Namespace) -> int:
         ep = plot_rebar(folder, step, F, folder / f"rebar_{load:g}MN.png")
         lines.append(f"{load} MN: step {step} at {1e-6 * F:.3f} MN"
                      + (f", max |rebar plastic strain| {ep:.3g}" if ep is not None else ""))
+    lines += peak_lines(folder, c, case)
     (folder / "report.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
