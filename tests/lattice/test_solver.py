@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from qfwall.lattice.beams import criterion, first_crossing
 from qfwall.lattice.run import make_lattice, realization_seeds, run_test
 from qfwall.lattice.solver import Solver
 from qfwall.lattice.spec import from_dict
@@ -41,17 +42,72 @@ def test_energies_with_contact_are_consistent():
 
 
 def test_sawtooth_independent_of_increment():
-    """Without contact the sequence of broken beams and the curve at shared load levels do
-    not depend on the increment (§2.4.1)."""
+    """Without contact the sequence of broken beams, the curve at shared load levels and
+    the dissipated energy do not depend on the increment (§2.4.1): the event-driven
+    saw-tooth removes each beam at the load where it reaches P = 1."""
     coarse = run_test(_spec(solver={"contact": False}, loading={"increment": 2e-5}), 11)
     fine = run_test(_spec(solver={"contact": False}, loading={"increment": 5e-6}), 11)
+    assert len(coarse.broken) > 20
     np.testing.assert_array_equal(coarse.broken, fine.broken)
     s_c = coarse.curves["stress"]
     s_f = fine.curves["stress"][::4]
     np.testing.assert_allclose(s_f, s_c, rtol=1e-7, atol=1e-7 * s_c.max())
-    # (E_F is not increment independent: a beam removed at a larger load than its critical
-    # one releases more energy, eq. 3.1; it decreases towards the fine-increment value)
-    assert fine.curves["E_F"][-1] <= coarse.curves["E_F"][-1]
+    np.testing.assert_allclose(fine.curves["E_F"][::4], coarse.curves["E_F"], rtol=1e-9,
+                               atol=1e-12 * coarse.curves["E_F"].max())
+
+
+def test_increment_driven_sawtooth_converges_to_event_driven():
+    """The classic rule (equilibrium at each increment end, then removals) dissipates more
+    (a beam removed beyond P = 1 releases more energy, eq. 3.1) and tends to the
+    event-driven result as the increment shrinks."""
+    ev = run_test(_spec(solver={"contact": False}), 11).curves["E_F"][-1]
+    err = []
+    for inc in (2e-5, 5e-6, 1.25e-6):
+        r = run_test(_spec(solver={"contact": False, "event_driven": False},
+                           loading={"increment": inc}), 11)
+        err.append(r.curves["E_F"][-1] - ev)
+    assert err[0] > err[1] > err[2] > -1e-9 * ev
+    assert err[2] < 0.02 * ev
+
+
+def test_first_crossing_closed_form_against_sampling():
+    """P(s) along u(s) = ua + s (ub - ua) (eq. 2.24, 2.26): the closed-form first crossing
+    of P = 1 agrees with a fine sampling of P, with sign changes of the rotation."""
+    rng = np.random.default_rng(0)
+    n, nb = 40, 60
+    X = rng.random((n, 2)) * 0.02
+    bi = rng.integers(0, n, nb)
+    bj = (bi + 1 + rng.integers(0, n - 1, nb)) % n
+    eps_cr = 1e-4 * (0.5 + rng.random(nb))
+    th_cr = 4e-4 * (0.5 + rng.random(nb))
+    s = np.linspace(0.0, 1.0, 20001)
+    hits = 0
+    for _ in range(30):
+        ua = rng.normal(size=(n, 3)) * [1e-7, 1e-7, 2e-5]
+        ub = ua + rng.normal(size=(n, 3)) * [2e-6, 2e-6, 6e-4]
+        cand = rng.random(nb) > 0.2
+        P0 = criterion(X, ua, bi, bj, eps_cr, th_cr, 0.1)
+        cand &= P0 <= 1.0
+        s_hit, b = first_crossing(X, ua, ub, bi, bj, eps_cr, th_cr, 0.1, cand)
+        best, arg = 2.0, -1
+        for k in np.flatnonzero(cand):
+            ui = ua[bi[k]] + s[:, None] * (ub - ua)[bi[k]]
+            uj = ua[bj[k]] + s[:, None] * (ub - ua)[bj[k]]
+            d = X[bj[k]] - X[bi[k]]
+            eps = (uj[:, :2] - ui[:, :2]) @ d / (d @ d)
+            P = 1.1 * eps / eps_cr[k] + np.abs(ui[:, 2] - uj[:, 2]) / th_cr[k]
+            over = np.flatnonzero(P > 1.0)
+            if len(over) and s[over[0]] < best:
+                best, arg = s[over[0]], k
+        if arg < 0:
+            assert b == -1
+            continue
+        hits += 1
+        assert b == arg
+        assert s_hit == pytest.approx(best, abs=1e-4)
+        us = ua + s_hit * (ub - ua)
+        assert criterion(X, us, bi, bj, eps_cr, th_cr, 0.1)[b] == pytest.approx(1.0, rel=1e-9)
+    assert hits > 10
 
 
 def test_independent_groups_removed_as_specified():

@@ -105,6 +105,79 @@ def criterion(
     return P
 
 
+@numba.njit(cache=True)
+def first_crossing(
+    X: np.ndarray,
+    ua: np.ndarray,
+    ub: np.ndarray,
+    bi: np.ndarray,
+    bj: np.ndarray,
+    eps_cr: np.ndarray,
+    theta_cr: np.ndarray,
+    nu_c: float,
+    cand: np.ndarray,
+) -> tuple[float, int]:
+    """First beam to reach ``P = 1`` on the straight path ``u(s) = ua + s (ub - ua)``, s in [0, 1].
+
+    The lattice is linear between removals, so along a linear load path every beam's
+    ``P(s) = (1 + nu_c) eps(s)/eps_cr + |dtheta(s)|/theta_cr`` (eq. 2.24/2.26) is convex and
+    piecewise linear in ``s`` (one kink where ``dtheta`` changes sign). With ``P(0) <= 1``
+    it crosses 1 in [0, 1] iff ``P(1) > 1``, once, on the piece that holds the crossing;
+    the crossing is solved in closed form on that piece. Returns ``(s, beam)`` of the
+    smallest crossing (ties: lowest beam index) or ``(2.0, -1)`` if none. ``ua``/``ub`` (n, 3).
+    """
+    best_s = 2.0
+    best_b = -1
+    for b in range(len(bi)):
+        if not cand[b]:
+            continue
+        i = bi[b]
+        j = bj[b]
+        dx = X[j, 0] - X[i, 0]
+        dy = X[j, 1] - X[i, 1]
+        L2 = dx * dx + dy * dy
+        e0 = ((ua[j, 0] - ua[i, 0]) * dx + (ua[j, 1] - ua[i, 1]) * dy) / L2
+        e1 = ((ub[j, 0] - ub[i, 0]) * dx + (ub[j, 1] - ub[i, 1]) * dy) / L2
+        t0 = ua[i, 2] - ua[j, 2]
+        t1 = ub[i, 2] - ub[j, 2]
+        a0 = (1.0 + nu_c) * e0 / eps_cr[b]
+        a1 = (1.0 + nu_c) * e1 / eps_cr[b]
+        p1 = a1 + abs(t1) / theta_cr[b]
+        if p1 <= 1.0:
+            continue
+        p0 = a0 + abs(t0) / theta_cr[b]
+        if p0 >= 1.0:
+            s = 0.0
+        else:
+            # piece [lo, hi] of s on which dtheta keeps the sign it has at its end hi
+            lo = 0.0
+            if t0 * t1 < 0.0:
+                sk = t0 / (t0 - t1)
+                pk = a0 + sk * (a1 - a0)  # |dtheta| = 0 at the kink
+                if pk > 1.0:  # crossing on [0, sk], with dtheta of the sign of t0
+                    sg = 1.0 if t0 > 0.0 else -1.0
+                    g0 = a0 + sg * t0 / theta_cr[b]
+                    g1 = a1 + sg * t1 / theta_cr[b]
+                    s = (1.0 - g0) / (g1 - g0)
+                    if s < best_s:
+                        best_s = s
+                        best_b = b
+                    continue
+                lo = sk
+            sg = 1.0 if (t1 > 0.0 or (t1 == 0.0 and t0 > 0.0)) else -1.0
+            g0 = a0 + sg * t0 / theta_cr[b]
+            g1 = a1 + sg * t1 / theta_cr[b]
+            s = (1.0 - g0) / (g1 - g0)
+            if s < lo:
+                s = lo
+        if s < best_s:
+            best_s = s
+            best_b = b
+    if best_s > 1.0:
+        best_s = 1.0 if best_b >= 0 else 2.0
+    return best_s, best_b
+
+
 def beam_dofs(bi: np.ndarray, bj: np.ndarray) -> np.ndarray:
     """Global dof numbers of each beam (nb, 6): 3*i + (0, 1, 2), 3*j + (0, 1, 2)."""
     d = np.arange(3)
@@ -179,7 +252,5 @@ class BeamNetwork:
         return np.einsum("bij,bj->bi", self.ke[which], u[self.dofs[which]])
 
     def energy(self, u: np.ndarray) -> float:
-        """Elastic energy ½ uᵀ K u of the intact beams."""
-        w = self.weights()
-        ue = u[self.dofs]
-        return 0.5 * float(np.einsum("b,bi,bij,bj->", w, ue, self.ke, ue))
+        """Elastic energy ½ uᵀ K u of the intact beams (K of :meth:`matrix`)."""
+        return 0.5 * float(u @ (self.matrix() @ u))

@@ -152,6 +152,54 @@ def clip_convex(P: np.ndarray, nP: int, Q: np.ndarray, nQ: int, out: np.ndarray)
 
 
 @numba.njit(cache=True)
+def _geometry(X, u, verts, nverts, i, j, P, Q, R):
+    """Intersection of the placed polygons i, j: (S_r, L_c, n_x, n_y, C_x, C_y); S_r = 0
+    if they do not overlap. ``n`` is normal to the longest segment, oriented from i to j."""
+    nP = _placed(X, u, verts, nverts, i, P)
+    nQ = _placed(X, u, verts, nverts, j, Q)
+    nr = clip_convex(P, nP, Q, nQ, R)
+    if nr < 3:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    a = 0.0
+    cx = 0.0
+    cy = 0.0
+    for v in range(nr):
+        w = (v + 1) % nr
+        cr = R[v, 0] * R[w, 1] - R[w, 0] * R[v, 1]
+        a += cr
+        cx += (R[v, 0] + R[w, 0]) * cr
+        cy += (R[v, 1] + R[w, 1]) * cr
+    a *= 0.5
+    if a <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    cx /= 6.0 * a
+    cy /= 6.0 * a
+    best = -1.0
+    dx = 0.0
+    dy = 0.0
+    for v in range(nr):
+        for w in range(v + 1, nr):
+            ddx = R[w, 0] - R[v, 0]
+            ddy = R[w, 1] - R[v, 1]
+            d2 = ddx * ddx + ddy * ddy
+            if d2 > best:
+                best = d2
+                dx = ddx
+                dy = ddy
+    L = np.sqrt(best)
+    nx_ = -dy / L
+    ny_ = dx / L
+    xi = X[i, 0] + u[i, 0]
+    yi = X[i, 1] + u[i, 1]
+    xj = X[j, 0] + u[j, 0]
+    yj = X[j, 1] + u[j, 1]
+    if (xj - xi) * nx_ + (yj - yi) * ny_ < 0.0:
+        nx_ = -nx_
+        ny_ = -ny_
+    return a, L, nx_, ny_, cx, cy
+
+
+@numba.njit(cache=True)
 def narrow_phase(X, u, verts, nverts, pi, pj, area_tol):
     """Intersection properties of candidate pairs; keeps those with ``S_r > area_tol``.
 
@@ -168,49 +216,9 @@ def narrow_phase(X, u, verts, nverts, pi, pj, area_tol):
     R = np.empty((_BUF, 2))
     k = 0
     for q in range(m):
-        i = pi[q]
-        j = pj[q]
-        nP = _placed(X, u, verts, nverts, i, P)
-        nQ = _placed(X, u, verts, nverts, j, Q)
-        nr = clip_convex(P, nP, Q, nQ, R)
-        if nr < 3:
-            continue
-        a = 0.0
-        cx = 0.0
-        cy = 0.0
-        for v in range(nr):
-            w = (v + 1) % nr
-            cr = R[v, 0] * R[w, 1] - R[w, 0] * R[v, 1]
-            a += cr
-            cx += (R[v, 0] + R[w, 0]) * cr
-            cy += (R[v, 1] + R[w, 1]) * cr
-        a *= 0.5
+        a, L, nx_, ny_, cx, cy = _geometry(X, u, verts, nverts, pi[q], pj[q], P, Q, R)
         if a <= area_tol:
             continue
-        cx /= 6.0 * a
-        cy /= 6.0 * a
-        best = -1.0
-        dx = 0.0
-        dy = 0.0
-        for v in range(nr):
-            for w in range(v + 1, nr):
-                ddx = R[w, 0] - R[v, 0]
-                ddy = R[w, 1] - R[v, 1]
-                d2 = ddx * ddx + ddy * ddy
-                if d2 > best:
-                    best = d2
-                    dx = ddx
-                    dy = ddy
-        L = np.sqrt(best)
-        nx_ = -dy / L
-        ny_ = dx / L
-        xi = X[i, 0] + u[i, 0]
-        yi = X[i, 1] + u[i, 1]
-        xj = X[j, 0] + u[j, 0]
-        yj = X[j, 1] + u[j, 1]
-        if (xj - xi) * nx_ + (yj - yi) * ny_ < 0.0:
-            nx_ = -nx_
-            ny_ = -ny_
         keep[k] = q
         S[k] = a
         Lc[k] = L
@@ -220,6 +228,42 @@ def narrow_phase(X, u, verts, nverts, pi, pj, area_tol):
         C[k, 1] = cy
         k += 1
     return keep[:k], S[:k], Lc[:k], nrm[:k], C[:k]
+
+
+@numba.njit(cache=True)
+def _pair_force(X, u, du, i, j, S, Lc, nx_, ny_, cx, cy, lc, ut0, dus0, E, mu, f6):
+    """Force of one contact on the dofs (i, j) into ``f6``; returns (F_n, F_t, u_t, du_s)."""
+    tx = -ny_
+    ty = nx_
+    rix = cx - (X[i, 0] + u[i, 0])
+    riy = cy - (X[i, 1] + u[i, 1])
+    rjx = cx - (X[j, 0] + u[j, 0])
+    rjy = cy - (X[j, 1] + u[j, 1])
+    # increment of the contact point of each particle: du + dtheta z x r
+    dix = du[i, 0] - du[i, 2] * riy
+    diy = du[i, 1] + du[i, 2] * rix
+    djx = du[j, 0] - du[j, 2] * rjy
+    djy = du[j, 1] + du[j, 2] * rjx
+    ut = ut0 + (dix - djx) * tx + (diy - djy) * ty
+    Fn = E * S / lc
+    kt = E * Lc**3 / 12.0 / lc**3
+    trial = kt * (ut - dus0)
+    lim = mu * Fn
+    if abs(trial) > lim:
+        Ft = lim if trial > 0 else -lim
+        dus = ut - Ft / kt
+    else:
+        Ft = trial
+        dus = dus0
+    fx = -Fn * nx_ - Ft * tx
+    fy = -Fn * ny_ - Ft * ty
+    f6[0] = fx
+    f6[1] = fy
+    f6[2] = rix * fy - riy * fx
+    f6[3] = -fx
+    f6[4] = -fy
+    f6[5] = -(rjx * fy - rjy * fx)
+    return Fn, Ft, ut, dus
 
 
 @numba.njit(cache=True)
@@ -236,42 +280,60 @@ def contact_forces(X, u, du, ci, cj, S, Lc, nrm, C, lc, ut0, dus0, E, mu, ndof):
     Ft = np.empty(m)
     ut = np.empty(m)
     dus = np.empty(m)
+    f6 = np.empty(6)
     for q in range(m):
         i = ci[q]
         j = cj[q]
-        nx_ = nrm[q, 0]
-        ny_ = nrm[q, 1]
-        tx = -ny_
-        ty = nx_
-        rix = C[q, 0] - (X[i, 0] + u[i, 0])
-        riy = C[q, 1] - (X[i, 1] + u[i, 1])
-        rjx = C[q, 0] - (X[j, 0] + u[j, 0])
-        rjy = C[q, 1] - (X[j, 1] + u[j, 1])
-        # increment of the contact point of each particle: du + dtheta z x r
-        dix = du[i, 0] - du[i, 2] * riy
-        diy = du[i, 1] + du[i, 2] * rix
-        djx = du[j, 0] - du[j, 2] * rjy
-        djy = du[j, 1] + du[j, 2] * rjx
-        ut[q] = ut0[q] + (dix - djx) * tx + (diy - djy) * ty
-        Fn[q] = E * S[q] / lc[q]
-        kt = E * Lc[q] ** 3 / 12.0 / lc[q] ** 3
-        trial = kt * (ut[q] - dus0[q])
-        lim = mu * Fn[q]
-        if abs(trial) > lim:
-            Ft[q] = lim if trial > 0 else -lim
-            dus[q] = ut[q] - Ft[q] / kt
-        else:
-            Ft[q] = trial
-            dus[q] = dus0[q]
-        fx = -Fn[q] * nx_ - Ft[q] * tx
-        fy = -Fn[q] * ny_ - Ft[q] * ty
-        f[3 * i] += fx
-        f[3 * i + 1] += fy
-        f[3 * i + 2] += rix * fy - riy * fx
-        f[3 * j] -= fx
-        f[3 * j + 1] -= fy
-        f[3 * j + 2] += -(rjx * fy - rjy * fx)
+        Fn[q], Ft[q], ut[q], dus[q] = _pair_force(
+            X, u, du, i, j, S[q], Lc[q], nrm[q, 0], nrm[q, 1], C[q, 0], C[q, 1], lc[q],
+            ut0[q], dus0[q], E, mu, f6)
+        for a in range(3):
+            f[3 * i + a] += f6[a]
+            f[3 * j + a] += f6[3 + a]
     return f, Fn, Ft, ut, dus
+
+
+@numba.njit(cache=True)
+def contact_jacobians(X, u, du, verts, nverts, ci, cj, lc, ut0, dus0, E, mu, h, h_theta):
+    """Consistent linearisation ``-d f_c / d u`` of each contact on its 6 dofs (k, 6, 6).
+
+    Central differences of the whole contact law of eq. 2.2-2.7 (intersection polygon,
+    normal, application point, stick/slip return) around ``u``, steps ``h`` (m) on the
+    translations and ``h_theta`` on the rotations. The polygon intersection has no convenient
+    closed-form derivative; 12 evaluations of a 6-gon clip per contact cost ~microseconds.
+    Not symmetric in general (slip, rotating normal).
+    """
+    m = len(ci)
+    out = np.zeros((m, 6, 6))
+    P = np.empty((_BUF, 2))
+    Q = np.empty((_BUF, 2))
+    R = np.empty((_BUF, 2))
+    fp = np.empty(6)
+    fm = np.empty(6)
+    up = u.copy()
+    dup = du.copy()
+    for q in range(m):
+        i = ci[q]
+        j = cj[q]
+        for a in range(6):
+            p = i if a < 3 else j
+            c = a % 3
+            hc = h if c < 2 else h_theta
+            for sgn in (1.0, -1.0):
+                up[p, c] = u[p, c] + sgn * hc
+                dup[p, c] = du[p, c] + sgn * hc
+                S, L, nx_, ny_, cx, cy = _geometry(X, up, verts, nverts, i, j, P, Q, R)
+                f6 = fp if sgn > 0 else fm
+                if S > 0.0:
+                    _pair_force(X, up, dup, i, j, S, L, nx_, ny_, cx, cy, lc[q], ut0[q],
+                                dus0[q], E, mu, f6)
+                else:
+                    f6[:] = 0.0
+            up[p, c] = u[p, c]
+            dup[p, c] = du[p, c]
+            for b in range(6):
+                out[q, b, a] = -(fp[b] - fm[b]) / (2.0 * hc)
+    return out
 
 
 @numba.njit(cache=True)
@@ -340,6 +402,10 @@ class ContactSet:
 
     def element_matrices(self, E: float, x: np.ndarray):
         """(dofs (k, 6), predictor matrices (k, 6, 6)); ``x`` current centres (n, 2)."""
+        d = np.arange(3)
+        dofs = np.hstack((3 * self.ci[:, None] + d, 3 * self.cj[:, None] + d))
+        if getattr(self, "ke", None) is not None:  # consistent linearisation (Solver)
+            return dofs, self.ke
         tfac = getattr(self, "tfac", None)
         if tfac is None:
             tfac = np.ones(len(self.ci))
@@ -358,9 +424,21 @@ class ContactSet:
 
 
 class ContactDetector:
-    """Broad + narrow phase for one lattice, excluding pairs linked by an intact beam."""
+    """Contacts between particles not linked by an intact beam (broad + narrow phase).
 
-    def __init__(self, lattice, area_tol_rel: float = 1e-10):
+    Broad phase (a Verlet neighbour list, written here because scipy/shapely have no
+    incremental one): the candidate pairs are built once from the bounding circles on the
+    grid of cell ``2 l_p`` (:func:`broad_phase`, radii grown by the skin ``s``), kept only if
+    their placed polygons are closer than ``s`` (shapely). Each pair keeps the index of its
+    beam (-1: none). The list stays valid while every polygon vertex has moved less than
+    ``s/2`` since it was built (translation + |rotation| x bounding radius): two polygons
+    farther apart than ``s`` then cannot overlap. At each detection only the candidates that
+    are unbonded (no beam, or a broken / zero-stiffness one) and active go to the narrow
+    phase: before any beam breaks that is a few pairs, not every particle.
+    """
+
+    def __init__(self, lattice, area_tol_rel: float = 1e-10, skin_rel: float = 0.25):
+        self.L = lattice
         self.X = lattice.centres
         self.verts = lattice.verts
         self.nverts = lattice.nverts
@@ -369,17 +447,42 @@ class ContactDetector:
         self.n = lattice.n
         self.cell = 2.0 * lattice.l_p
         self.area_tol = area_tol_rel * lattice.l_p**2
+        self.skin = skin_rel * lattice.l_p
+        self.beam_keys = lattice.bi * self.n + lattice.bj  # sorted (mesh.generate)
+        self.u_ref = None
+        self.n_builds = 0
 
-    def detect(self, u: np.ndarray, active: np.ndarray, bonded_keys: np.ndarray) -> ContactSet:
-        """Contacts at ``u`` (n, 3); ``bonded_keys``: sorted ``i*n+j`` of the intact beams."""
+    def _build(self, u: np.ndarray, active: np.ndarray) -> None:
+        import shapely
+
         Xc = self.X + u[:, :2]
-        pi, pj = broad_phase(Xc, self.radius, active, self.cell)
-        if len(pi) and len(bonded_keys):
-            keys = pi * self.n + pj
-            pos = np.searchsorted(bonded_keys, keys)
-            pos = np.minimum(pos, len(bonded_keys) - 1)
-            free = bonded_keys[pos] != keys
-            pi, pj = pi[free], pj[free]
+        cell = max(self.cell, 2.0 * float(self.radius.max()) + self.skin)
+        pi, pj = broad_phase(Xc, self.radius + 0.5 * self.skin, active, cell)
+        polys = np.array([shapely.Polygon(p) for p in self.L.polygons(u)], dtype=object)
+        near = shapely.distance(polys[pi], polys[pj]) < self.skin
+        self.pi, self.pj = pi[near], pj[near]
+        keys = self.pi * self.n + self.pj
+        pos = np.minimum(np.searchsorted(self.beam_keys, keys), max(len(self.beam_keys) - 1, 0))
+        hit = (self.beam_keys[pos] == keys) if len(self.beam_keys) else np.zeros(len(keys), bool)
+        self.beam = np.where(hit, pos, -1)
+        self.u_ref = u.copy()
+        self.n_builds += 1
+
+    def _valid(self, u: np.ndarray, active: np.ndarray) -> bool:
+        if self.u_ref is None:
+            return False
+        d = u - self.u_ref
+        move = np.hypot(d[:, 0], d[:, 1]) + np.abs(d[:, 2]) * self.radius
+        return float(np.max(np.where(active, move, 0.0), initial=0.0)) < 0.5 * self.skin
+
+    def detect(self, u: np.ndarray, active: np.ndarray, bonded: np.ndarray) -> ContactSet:
+        """Contacts at ``u`` (n, 3); ``bonded`` (nb,) bool: beams that exclude contact."""
+        if not self._valid(u, active):
+            self._build(u, active)
+        b = self.beam
+        free = active[self.pi] & active[self.pj]
+        free &= (b < 0) | ~bonded[np.maximum(b, 0)]
+        pi, pj = self.pi[free], self.pj[free]
         keep, S, Lc, nrm, C = narrow_phase(
             self.X, u, self.verts, self.nverts, pi, pj, self.area_tol
         )

@@ -35,12 +35,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
-from qfwall.lattice.beams import BeamNetwork, criterion
-from qfwall.lattice.contact import ContactDetector, ContactSet, contact_forces
-from qfwall.lattice.linsolve import LowRankSolver
+from qfwall.lattice.beams import BeamNetwork, criterion, first_crossing
+from qfwall.lattice.contact import (
+    ContactDetector,
+    ContactSet,
+    contact_forces,
+    contact_jacobians,
+)
+from qfwall.lattice.linsolve import LowRankSolver, _factor
 from qfwall.lattice.mesh import Lattice
 
 
@@ -74,6 +78,8 @@ class SolverOptions:
     slip_kt: float = 1.0
     max_iter: int = 200
     max_removals: int = 1_000_000
+    event_driven: bool = True
+    predictor: str = "consistent"
 
 
 COLUMNS = (
@@ -139,15 +145,22 @@ class Solver:
         self.debug = False
         self.elastic: dict | None = None
         self.timers = {"solve": 0.0, "contact": 0.0, "criterion": 0.0, "groups": 0.0}
-        self._f_ext = np.zeros(self.ndof)
+        self._U, self._U_version = None, -1
+        # particle -> (neighbour, beam) lists, CSR layout (independent-group shortcut)
+        ends = np.r_[lattice.bi, lattice.bj]
+        order = np.argsort(ends, kind="stable")
+        self._nbr = np.r_[lattice.bj, lattice.bi][order]
+        self._nbeam = np.r_[np.arange(lattice.nb), np.arange(lattice.nb)][order]
+        self._nptr = np.r_[0, np.cumsum(np.bincount(ends, minlength=n))]
+        self.n_events = self.n_states = self.n_nonlinear = 0
 
     # ------------------------------------------------------------------ helpers
     def free(self) -> np.ndarray:
         return ~self.fixed & np.repeat(self.active, 3)
 
-    def bonded_keys(self) -> np.ndarray:
-        on = self.net.intact & (self.net.scale > 0)
-        return np.sort(self.L.bi[on] * self.n + self.L.bj[on])
+    def _bonded(self) -> np.ndarray:
+        """Beams that exclude contact between their particles (intact, stiffness > 0)."""
+        return self.net.intact & (self.net.scale > 0)
 
     def _solve(self, r: np.ndarray, free: np.ndarray, u: np.ndarray, cs: ContactSet | None):
         """Predictor solve ``K~ du = r`` on the free dofs (lattice + contact predictor)."""
@@ -165,7 +178,7 @@ class Solver:
                 x = ls.solve(r[idx], cs.element_matrices(self.mat.E_bar, xc))
             if x is None:  # small system or many contacts: factorize K + K_c directly
                 K = self._K + cs.matrix(self.mat.E_bar, self.ndof, xc)
-                x = spla.splu(K[idx][:, idx].tocsc(), permc_spec="MMD_ATA").solve(r[idx])
+                x = _factor(K[idx][:, idx]).solve(r[idx])
                 self.n_direct += 1
         else:
             x = ls.solve(r[idx])
@@ -178,7 +191,7 @@ class Solver:
         if not self.opt.contact:
             return f, None
         t0 = time.perf_counter()
-        cs = self.detector.detect(u.reshape(-1, 3), self.active, self.bonded_keys())
+        cs = self.detector.detect(u.reshape(-1, 3), self.active, self._bonded())
         keys = cs.keys(self.n)
         ut0, dus0 = _lookup(self.c_keys, keys, self.c_ut, self.c_dus)
         du = (u - u_commit).reshape(-1, 3)
@@ -188,6 +201,11 @@ class Solver:
         )
         # slipping contacts: no tangential stiffness in the predictor (their F_t = mu F_n)
         cs.tfac = np.where(np.abs(Ft) >= self.mat.mu * Fn * (1 - 1e-9), self.opt.slip_kt, 1.0)
+        if self.opt.predictor == "consistent" and len(cs):
+            h = 1e-8 * self.L.l_p
+            cs.ke = contact_jacobians(self.L.centres, u.reshape(-1, 3), du, self.L.verts,
+                                      self.L.nverts, cs.ci, cs.cj, cs.lc, ut0, dus0,
+                                      self.mat.E_bar, self.mat.mu, h, h / self.L.l_p)
         self.timers["contact"] += time.perf_counter() - t0
         # fc is the force exerted ON the particles: it enters the internal forces with "-"
         return f - fc, (cs, keys, Fn, Ft, ut, dus)
@@ -226,11 +244,24 @@ class Solver:
             u[idx] += h * x
         raise AssertionError("unreachable")
 
+    def _still_linked(self, b: int) -> bool:
+        """True if the ends of the removed beam ``b`` keep a common bonded neighbour: the
+        beam was then no bridge of the beam graph and no new group can appear (§2.4.3)."""
+        on = self._bonded()
+
+        def linked(p: int) -> np.ndarray:
+            sl = slice(self._nptr[p], self._nptr[p + 1])
+            return self._nbr[sl][on[self._nbeam[sl]]]
+
+        ni, nj = linked(self.L.bi[b]), linked(self.L.bj[b])
+        return bool(np.intersect1d(ni, nj, assume_unique=True).size)
+
     def remove_beam(self, b: int) -> None:
         self._dropped += self.net.drop(np.array([b]))
         self.broken.append(int(b))
         n_active = int(self.active.sum())
-        self._remove_groups()
+        if not self._still_linked(b):
+            self._remove_groups()
         self.version += 1
         if self.active.sum() != n_active or self.ls.lu is None:
             self._refactor = True
@@ -266,55 +297,164 @@ class Solver:
 
     # ------------------------------------------------------------------ driver
     def run(self, callback=None) -> dict:
-        """Run the whole load path; returns per-step arrays (``COLUMNS`` + the test's columns)."""
+        """Run the whole load path; returns per-step arrays (``COLUMNS`` + the test's columns).
+
+        Each increment ``lam_a -> lam_b`` is event-driven while no contact is active
+        (:meth:`_linear_increment`), otherwise the predictor–corrector of
+        :meth:`_nonlinear_increment` equilibrates at ``lam_b``.
+        """
         self._remove_groups()  # e.g. particles cut off by a notch
         self._K = self.net.matrix()
         pb = self.pb
         rows = []
-        u_prev = self.u.copy()
-        f_prev = np.zeros(self.ndof)
+        self._u_prev = self.u.copy()
+        self._f_prev = np.zeros(self.ndof)
+        self.u_commit = self.u.copy()
         self._dropped = []
         rows.append(self._record(0, pb.path[0], 0, 0.0, np.zeros(self.ndof)))
         for step in range(1, len(pb.path)):
-            lam = pb.path[step]
-            F_ext = pb.F @ lam
-            u = self.u.copy()
-            u[self.fixed_index] = self.R @ lam
-            u_commit = self.u
-            iters = 0
-            while True:
-                u, f_int, trial, it, res = self.equilibrium(u, u_commit, F_ext)
-                iters += it
-                free = self.free()
-                f_ext = np.where(free, F_ext, f_int)
-                du = np.where(np.repeat(self.active, 3), u - u_prev, 0.0)
-                self.E_tot += 0.5 * float((f_prev + f_ext) @ du)
-                # eq. 3.1: 1/2 (u K_prev u_prev - u_prev K u) = 1/2 u (K_prev - K) u_prev, as
-                # K is symmetric: only the beams dropped since the previous state contribute
-                self.E_F += 0.5 * self.net.pair_energy(self._dropped, u, u_prev)
-                self._dropped = []
-                u_prev, f_prev = u, f_ext
-                if self.elastic is None:  # first equilibrium, intact lattice: E and nu
-                    self.elastic = self.pb.measure(self, u, f_ext, lam)
-                t0 = time.perf_counter()
-                cand = self.net.intact & self.net.breakable
-                P = criterion(self.L.centres, u.reshape(-1, 3), self.L.bi, self.L.bj,
-                              self.eps_cr, self.theta_cr, self.mat.nu_criterion)
-                P = np.where(cand, P, -np.inf)
-                b = int(np.argmax(P)) if len(P) else -1
-                self.timers["criterion"] += time.perf_counter() - t0
-                if b < 0 or P[b] <= 1.0 or len(self.broken) >= self.opt.max_removals:
-                    break
-                self.remove_beam(b)
-                # released groups: their external force no longer acts
-                f_prev = np.where(np.repeat(self.active, 3), f_prev, 0.0)
-            self.u = u
+            self._iters, self._res = 0, 0.0
+            done = False
+            if self.opt.event_driven and not (self.opt.contact and len(self.c_keys)):
+                done = self._linear_increment(pb.path[step - 1], pb.path[step])
+                trial = self._empty_trial()
+            if not done:
+                self.n_nonlinear += 1
+                trial = self._nonlinear_increment(pb.path[step])
             self._commit(trial)
-            self._f_ext = f_ext
-            rows.append(self._record(step, lam, iters, res, f_ext))
+            rows.append(self._record(step, pb.path[step], self._iters, self._res, self._f_prev))
             if callback is not None:
                 callback(rows[-1])
         return {k: np.array([r[k] for r in rows]) for k in rows[0]}
+
+    def _account(self, u: np.ndarray, lam: np.ndarray, f_int: np.ndarray | None = None) -> None:
+        """Energies between the previous equilibrium state and ``u`` at load ``lam``."""
+        if f_int is None:
+            f_int = self._K @ u
+        f_ext = np.where(self.free(), self.pb.F @ lam, f_int)
+        du = np.where(np.repeat(self.active, 3), u - self._u_prev, 0.0)
+        self.E_tot += 0.5 * float((self._f_prev + f_ext) @ du)
+        # eq. 3.1: 1/2 (u K_prev u_prev - u_prev K u) = 1/2 u (K_prev - K) u_prev, as
+        # K is symmetric: only the beams dropped since the previous state contribute
+        self.E_F += 0.5 * self.net.pair_energy(self._dropped, u, self._u_prev)
+        self._dropped = []
+        self._u_prev, self._f_prev = u, f_ext
+        self.n_states += 1
+        if self.elastic is None:  # first equilibrium, intact lattice: E and nu
+            self.elastic = self.pb.measure(self, u, f_ext, lam)
+
+    def _candidates(self) -> np.ndarray:
+        if len(self.broken) >= self.opt.max_removals:
+            return np.zeros(self.L.nb, bool)
+        return self.net.intact & self.net.breakable
+
+    def _most_critical(self, u: np.ndarray) -> int:
+        """Beam with the largest P > 1 at ``u`` (-1 if none), the saw-tooth rule (§2.4.1)."""
+        t0 = time.perf_counter()
+        cand = self._candidates()
+        P = criterion(self.L.centres, u.reshape(-1, 3), self.L.bi, self.L.bj,
+                      self.eps_cr, self.theta_cr, self.mat.nu_criterion)
+        P = np.where(cand, P, -np.inf)
+        b = int(np.argmax(P)) if len(P) else -1
+        self.timers["criterion"] += time.perf_counter() - t0
+        return b if b >= 0 and P[b] > 1.0 else -1
+
+    def _break(self, b: int) -> None:
+        self.remove_beam(b)
+        # released groups: their external force no longer acts
+        self._f_prev = np.where(np.repeat(self.active, 3), self._f_prev, 0.0)
+
+    def _unit(self) -> np.ndarray:
+        """Displacements ``U`` (ndof, nch) of the current lattice under unit load channels:
+        without contact ``u(lam) = U lam`` (+ the frozen displacements of removed particles).
+        One solve per channel used by the path, recomputed after each removal."""
+        if self._U_version == self.version:
+            return self._U
+        t0 = time.perf_counter()
+        free = self.free()
+        idx = np.flatnonzero(free)
+        if self.ls.lu is None or self._refactor or len(idx) != len(self.ls.idx):
+            self.ls.refactor(self._K, idx)
+            self._refactor = False
+        nch = self.pb.path.shape[1]
+        U = np.zeros((self.ndof, nch))
+        U[self.fixed_index] = self.R
+        used = np.flatnonzero(np.any(self.pb.path != 0.0, axis=0))
+        rhs = self.pb.F[idx][:, used] - (self._K @ U[:, used])[idx]
+        U[np.ix_(idx, used)] = self.ls.solve(rhs)
+        self._U, self._U_version = U, self.version
+        self.timers["solve"] += time.perf_counter() - t0
+        return U
+
+    def _state(self, lam: np.ndarray) -> np.ndarray:
+        act = np.repeat(self.active, 3)
+        return np.where(act, self._unit() @ lam, self.u)
+
+    def _linear_increment(self, lam_a: np.ndarray, lam_b: np.ndarray) -> bool:
+        """Event-driven saw-tooth from ``lam_a`` to ``lam_b`` while no contact is active.
+
+        Between removals the lattice is linear: ``u = U lam``, so the load at which the next
+        beam reaches ``P = 1`` follows in closed form (:func:`first_crossing`); the state jumps
+        there, the beam is removed, the cascade at that load follows the saw-tooth rule
+        (largest ``P > 1`` first), and the path goes on. The result does not depend on the
+        load increment, which only sets where curves are recorded. Returns False (state and
+        energies committed up to the current load) as soon as a contact is detected.
+        """
+        lam = np.asarray(lam_a, float)
+        u = self.u
+        X = self.L.centres
+        while True:
+            ub = self._state(lam_b)
+            t0 = time.perf_counter()
+            s, b = first_crossing(X, u.reshape(-1, 3), ub.reshape(-1, 3), self.L.bi, self.L.bj,
+                                  self.eps_cr, self.theta_cr, self.mat.nu_criterion,
+                                  self._candidates())
+            self.timers["criterion"] += time.perf_counter() - t0
+            if b < 0:
+                self._account(ub, lam_b)
+                self.u = ub
+                return not (self.opt.contact and self._contacts_at(ub))
+            lam = lam + s * (lam_b - lam)
+            u = self._state(lam)
+            self._account(u, lam)
+            while b >= 0:  # cascade at the same load
+                self._break(b)
+                u = self._state(lam)
+                self._account(u, lam)
+                b = self._most_critical(u)
+            self.n_events += 1
+            self.u = u
+            if self.opt.contact and self._contacts_at(u):
+                return False
+
+    def _contacts_at(self, u: np.ndarray) -> bool:
+        t0 = time.perf_counter()
+        cs = self.detector.detect(u.reshape(-1, 3), self.active, self._bonded())
+        self.timers["contact"] += time.perf_counter() - t0
+        return len(cs) > 0
+
+    def _nonlinear_increment(self, lam: np.ndarray):
+        """Equilibrium with contacts at ``lam`` by the predictor–corrector, then the
+        saw-tooth removals at that load (one beam, re-equilibrate, repeat)."""
+        F_ext = self.pb.F @ lam
+        u = self.u.copy()
+        u[self.fixed_index] = self.R @ lam
+        while True:
+            u, f_int, trial, it, res = self.equilibrium(u, self.u_commit, F_ext)
+            self._iters += it
+            self._res = res
+            self._account(u, lam, f_int)
+            b = self._most_critical(u)
+            if b < 0:
+                break
+            self._break(b)
+        self.u = u
+        return trial
+
+    def _empty_trial(self):
+        z = np.zeros(0)
+        return (self.contacts.__class__(*(np.zeros(0, np.int64),) * 2, z, z, np.zeros((0, 2)),
+                                        np.zeros((0, 2)), z), np.zeros(0, np.int64), z, z, z, z)
 
     def _commit(self, trial) -> None:
         if trial is None:
@@ -326,6 +466,7 @@ class Solver:
         self.E_mu += float(np.sum(0.5 * (Ft + Ft0) * (dus - dus0)))
         self.c_keys, self.c_Ft, self.c_ut, self.c_dus = keys, Ft, ut, dus
         self.contacts = cs
+        self.u_commit = self.u.copy()
 
     def _record(self, step, lam, iters, res, f_ext) -> dict:
         nb = len(self.broken)

@@ -115,6 +115,10 @@ DOCS = {
         "slip_kt": "factor on the predictor's tangential stiffness of slipping contacts",
         "max_iter": "maximum predictor–corrector iterations per equilibrium",
         "max_removals": "stop breaking beams after this many (safety)",
+        "predictor": "contact stiffness in the predictor: 'consistent' (central differences of"
+                     " the contact law) or 'secant' (eq. 2.16-2.18 springs)",
+        "event_driven": "without active contact, jump to the load where the next beam reaches"
+                        " P = 1 (exact saw-tooth; false: equilibrium at every increment end)",
     },
 }
 
@@ -167,3 +171,5 @@ def validate(spec: TestSpec) -> None:
     need(len(ld.path) >= 2, "loading.path", ld.path, "needs at least two points")
     need(s.l_p > 0, "specimen.l_p", s.l_p, "must be > 0")
     need(spec.solver.tol > 0, "solver.tol", spec.solver.tol, "must be > 0")
+    need(spec.solver.predictor in ("consistent", "secant"), "solver.predictor",
+         spec.solver.predictor, "valid values are 'consistent', 'secant'")
