@@ -1,20 +1,20 @@
-"""Linear solves of the saw-tooth: one sparse LU plus low-rank (Woodbury) updates.
+"""Linear solves of the saw-tooth: sparse LU, Woodbury updates for removed beams, GMRES
+for the contacts.
 
-The saw-tooth re-solves after every beam removal. Refactorizing the lattice matrix each
-time dominated the run time (measured: 180 s of a 2500-particle tension test to
-eps = 3e-4 were 157 s of ``splu``), so the factorization ``K0 = LU`` of a base matrix is
-kept and the current matrix is written ``K = K0 + U C U^T``:
-
-* a removed beam contributes its element matrix with a minus sign, of rank 3 (its
-  eigen-decomposition, 3 columns of U);
-* the active contacts contribute their predictor matrices (eq. 2.19), assembled densely on
-  the set D of their dofs (columns ``K0^{-1} e_d`` cached per dof: contacts persist over
-  many iterations and steps while their matrices change).
-
-Solve (Woodbury, form without ``C^{-1}``): ``x = y - Z (I + C U^T Z)^{-1} C U^T y`` with
-``y = K0^{-1} r``, ``Z = K0^{-1} U``. The base is refactorized when the removed-beam rank exceeds
-``max_rank`` or the free-dof set changes; with many contacts (rank > ``max_rank``) the
-whole matrix ``K`` is factorized directly instead.
+* :class:`LowRankSolver` - the saw-tooth re-solves after every beam removal; refactorizing
+  the lattice matrix each time dominated the run time in session 1 (180 s of a
+  2500-particle tension test to eps = 3e-4 were 157 s of ``splu``). The factorization
+  ``K0 = LU`` of a base matrix is kept and the current matrix is ``K = K0 + U C U^T``, a
+  removed beam contributing its element matrix with a minus sign (rank 3: its
+  eigen-decomposition). Solve (Woodbury): ``x = y - Z (I + C U^T Z)^{-1} C U^T y`` with
+  ``y = K0^{-1} r``, ``Z = K0^{-1} U`` (stored in a preallocated buffer). The base is
+  refactorized when the rank exceeds ``max_rank`` or the free-dof set changes.
+* :func:`gmres` / :class:`ContactSolver` - with active contacts the matrix is
+  ``K + K_c`` and ``K_c`` (consistent contact linearisation) changes at every
+  predictor iteration. A :class:`LowRankSolver` whose base is ``K + K_c`` frozen at one
+  iteration (then updated exactly for the beams removed since) preconditions GMRES on the
+  current matrix: the contacts change little between iterations and steps, so GMRES needs
+  1-3 iterations; the base is refactorized when it needs more than ``maxit``.
 """
 
 from __future__ import annotations
@@ -38,32 +38,22 @@ def _factor(K: sp.spmatrix):
 
     SuperLU is a general LU; told the matrix is symmetric (SymmetricMode, no row pivoting)
     it factorizes the 7500-dof lattice of 2500 particles in 46 ms with 0.65 M entries and
-    solves in 1.6 ms (measured), against 137 ms / 1.5 M / 2.8 ms with MMD_ATA."""
+    solves in 1.6 ms (measured), against 137 ms / 1.5 M / 2.8 ms with MMD_ATA. (With the
+    slightly non-symmetric contact linearisation the diagonal stays dominant.)"""
     return spla.splu(K.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                      options={"SymmetricMode": True})
 
 
 class LowRankSolver:
-    """Solves with the free-dof block of ``K0 + removed-beam and contact updates``."""
+    """Solves with the free-dof block of ``K0`` updated for the beams removed since."""
 
-    def __init__(self, max_rank: int = 150, direct_below: int = 3000):
+    def __init__(self, max_rank: int = 150):
         self.max_rank = max_rank
-        self.direct_below = direct_below  # small systems: factorize K (+ K_c) directly
-        self.free_key = None
         self.lu = None
+        self.idx = np.zeros(0, np.int64)
         self.n_factor = 0
         self.t_factor = 0.0
-        self._reset_updates()
-
-    def _reset_updates(self):
-        self._slot = -np.ones(len(getattr(self, "idx", ())) or 1, np.int64)
-        self._zbuf = None
-        self._nz = 0
-        self.Ub = None  # removed-beam columns, sparse: rows (mb, 6) free positions, vals (mb, 6)
-        self.Ub_rows = np.zeros((0, 6), np.int64)
-        self.Ub_vals = np.zeros((0, 6))
-        self.Zb = None
-        self.cb = np.zeros(0)
+        self.m = 0
 
     def refactor(self, K: sp.csr_matrix, free_idx: np.ndarray) -> None:
         t0 = time.perf_counter()
@@ -71,19 +61,13 @@ class LowRankSolver:
         self.pos = -np.ones(K.shape[0], np.int64)
         self.pos[free_idx] = np.arange(len(free_idx))
         self.lu = _factor(K[free_idx][:, free_idx])
-        self.free_key = (len(free_idx), int(free_idx.sum()))
-        self._reset_updates()
+        self.m = 0  # removed-beam columns: rows (m, 6) free positions, vals (m, 6), Z, c
+        self.U_rows = np.zeros((self.max_rank, 6), np.int64)
+        self.U_vals = np.zeros((self.max_rank, 6))
+        self.Z = np.empty((len(free_idx), self.max_rank))
+        self.c = np.zeros(self.max_rank)
         self.n_factor += 1
         self.t_factor += time.perf_counter() - t0
-
-    def _columns(self, dofs: np.ndarray, V: np.ndarray) -> np.ndarray:
-        """Rows of V at free dofs, scattered into (nf, r) dense columns."""
-        nf = len(self.idx)
-        U = np.zeros((nf, V.shape[-1]))
-        p = self.pos[dofs]
-        ok = p >= 0
-        U[p[ok]] = V[ok]
-        return U
 
     def remove_beam(self, dofs: np.ndarray, ke: np.ndarray) -> bool:
         """Record the removal of a beam (global dofs, element matrix); False = refactor needed."""
@@ -92,92 +76,118 @@ class LowRankSolver:
         V = np.where((p >= 0)[:, None], V, 0.0)
         nz = np.abs(V).sum(axis=0) > 0
         V, c = V[:, nz], c[nz]
-        if len(c) == 0:
+        k = len(c)
+        if k == 0:
             return True
-        if len(self.cb) + len(c) > self.max_rank:
+        if self.m + k > self.max_rank:
             return False
         rows = np.where(p >= 0, p, 0)
-        U = np.zeros((len(self.idx), len(c)))
+        U = np.zeros((len(self.idx), k))
         np.add.at(U, rows, V)
-        Z = self.lu.solve(U)
-        self.Ub = True
-        self.Ub_rows = np.vstack((self.Ub_rows, np.repeat(rows[None, :], len(c), axis=0)))
-        self.Ub_vals = np.vstack((self.Ub_vals, V.T))
-        self.Zb = Z if self.Zb is None else np.hstack((self.Zb, Z))
-        self.cb = np.concatenate((self.cb, c))
+        sl = slice(self.m, self.m + k)
+        self.Z[:, sl] = self.lu.solve(U)
+        self.U_rows[sl] = rows[None, :]
+        self.U_vals[sl] = V.T
+        self.c[sl] = c
+        self.m += k
         return True
 
-    def _dof_columns(self, fdofs: np.ndarray) -> np.ndarray:
-        """``K0^{-1} e_d`` for free-dof positions ``fdofs`` (nf, k), cached in one array."""
-        slot = self._slot[fdofs]
-        new = fdofs[slot < 0]
-        if len(new):
-            nf = len(self.idx)
-            if self._zbuf is None or self._nz + len(new) > self._zbuf.shape[1]:
-                cap = max(2 * (self._nz + len(new)), 64)
-                buf = np.empty((nf, cap))
-                if self._zbuf is not None:
-                    buf[:, : self._nz] = self._zbuf[:, : self._nz]
-                self._zbuf = buf
-            E = np.zeros((nf, len(new)))
-            E[new, np.arange(len(new))] = 1.0
-            self._zbuf[:, self._nz : self._nz + len(new)] = self.lu.solve(E)
-            self._slot[new] = np.arange(self._nz, self._nz + len(new))
-            self._nz += len(new)
-            slot = self._slot[fdofs]
-        return self._zbuf[:, slot]
-
-    def solve(self, r_free: np.ndarray, contacts=None) -> np.ndarray | None:
-        """Solve with the current matrix; ``contacts`` = (dofs (k, 6), ke (k, 6, 6)) or None.
-
-        Returns None when the contact dof set is too large (caller factorizes K directly).
-        ``r_free`` may be (nf,) or (nf, k) (k right-hand sides, solved one by one).
-        """
-        if r_free.ndim == 2:
-            cols = [self.solve(r_free[:, c], contacts) for c in range(r_free.shape[1])]
-            return None if any(c is None for c in cols) else np.column_stack(cols)
+    def solve(self, r_free: np.ndarray) -> np.ndarray:
+        """``K^{-1} r`` on the free dofs; ``r_free`` (nf,) or (nf, k)."""
         y = self.lu.solve(r_free)
-        has_b = self.Ub is not None
-        has_c = contacts is not None and len(contacts[0]) > 0
-        if not (has_b or has_c):
+        m = self.m
+        if m == 0:
             return y
-        mb = len(self.cb) if has_b else 0
-        D = np.zeros(0, np.int64)
-        if has_c:
-            dofs, ke = contacts
-            p = self.pos[dofs]  # (k, 6) free positions, -1 = prescribed
-            D = np.unique(p[p >= 0])
-            if len(D) > 2 * self.max_rank:
-                return None
-            ok = p >= 0
-            loc = np.searchsorted(D, np.where(ok, p, D[0]))
-            M = np.zeros((len(D), len(D)))
-            w = ke * (ok[:, :, None] & ok[:, None, :])
-            np.add.at(M, (loc[:, :, None], loc[:, None, :]), w)
-            ZD = self._dof_columns(D)
-        blocks = ([self.Zb] if has_b else []) + ([ZD] if has_c else [])
-        m = sum(z.shape[1] for z in blocks)
-        # U^T Z and U^T y by gathering rows (U is sparse: 6 entries per beam column, unit
-        # columns for the contact dofs); Z stays in blocks (no copies of nf x m arrays)
-        UtZ = np.empty((m, m))
-        Uty = np.empty(m)
-        cols = np.cumsum([0] + [z.shape[1] for z in blocks])
-        for k, z in enumerate(blocks):
-            sl = slice(cols[k], cols[k + 1])
-            if has_b:
-                UtZ[:mb, sl] = np.einsum("ak,akm->am", self.Ub_vals, z[self.Ub_rows])
-            if has_c:
-                UtZ[mb:, sl] = z[D]
-        if has_b:
-            Uty[:mb] = np.einsum("ak,ak->a", self.Ub_vals, y[self.Ub_rows])
-        if has_c:
-            Uty[mb:] = y[D]
-        C = np.zeros((m, m))
-        if has_b:
-            C[np.arange(mb), np.arange(mb)] = self.cb
-        if has_c:
-            C[mb:, mb:] = M
-        w = np.linalg.solve(np.eye(m) + C @ UtZ, C @ Uty)
-        for k, z in enumerate(blocks):
-            y = y - z @ w[cols[k] : cols[k + 1]]
-        return y
+        Z, rows, vals, c = self.Z[:, :m], self.U_rows[:m], self.U_vals[:m], self.c[:m]
+        UtZ = np.einsum("ak,akm->am", vals, Z[rows])
+        Uty = np.einsum("ak,ak...->a...", vals, y[rows])
+        w = np.linalg.solve(np.eye(m) + c[:, None] * UtZ, c.reshape((m,) + (1,) * (y.ndim - 1))
+                            * Uty)
+        return y - Z @ w
+
+
+def gmres(matvec, psolve, b: np.ndarray, rtol: float, maxit: int):
+    """Right-preconditioned GMRES without restart: ``A x = b`` as ``A M^-1 y = b``.
+
+    Written here (30 lines) rather than scipy's ``gmres`` to control the stopping test on
+    the true residual ``|b - A x| <= rtol |b|`` (right preconditioning) and to report the
+    iteration count. Returns ``(x, iterations)``, ``x = None`` if not converged.
+    """
+    beta = float(np.linalg.norm(b))
+    if beta == 0.0:
+        return np.zeros_like(b), 0
+    n = len(b)
+    V = np.empty((maxit + 1, n))
+    Z = np.empty((maxit, n))
+    H = np.zeros((maxit + 1, maxit))
+    cs = np.zeros(maxit)
+    sn = np.zeros(maxit)
+    g = np.zeros(maxit + 1)
+    g[0] = beta
+    V[0] = b / beta
+    for k in range(maxit):
+        Z[k] = psolve(V[k])
+        w = matvec(Z[k])
+        for j in range(k + 1):  # modified Gram-Schmidt
+            H[j, k] = w @ V[j]
+            w -= H[j, k] * V[j]
+        H[k + 1, k] = np.linalg.norm(w)
+        if H[k + 1, k] > 0.0:
+            V[k + 1] = w / H[k + 1, k]
+        for j in range(k):  # previous Givens rotations
+            a, c = H[j, k], H[j + 1, k]
+            H[j, k], H[j + 1, k] = cs[j] * a + sn[j] * c, -sn[j] * a + cs[j] * c
+        d = np.hypot(H[k, k], H[k + 1, k])
+        cs[k], sn[k] = H[k, k] / d, H[k + 1, k] / d
+        H[k, k], H[k + 1, k] = d, 0.0
+        g[k + 1] = -sn[k] * g[k]
+        g[k] = cs[k] * g[k]
+        if abs(g[k + 1]) <= rtol * beta or H[k + 1, k] == 0.0 and d == 0.0:
+            y = np.linalg.solve(np.triu(H[: k + 1, : k + 1]), g[: k + 1])
+            return Z[: k + 1].T @ y, k + 1
+    return None, maxit
+
+
+class ContactSolver:
+    """``(K + K_c) x = r`` on the free dofs: GMRES preconditioned by a frozen base.
+
+    The base (:class:`LowRankSolver`) holds ``K + K_c`` at its last factorization and is
+    updated exactly for beams removed since (:meth:`remove_beam`); refactorized when GMRES
+    needs more than ``maxit`` iterations or the free-dof set changes. Replaces the session-1
+    rule (factorize ``K + K_c`` at every iteration with many contacts: 3233 factorizations
+    = 130 s of a 190 s run at 2500 particles).
+    """
+
+    def __init__(self, rtol: float = 1e-4, maxit: int = 8, max_rank: int = 150):
+        self.rtol, self.maxit = rtol, maxit
+        self.base = LowRankSolver(max_rank)
+        self.valid = False
+        self.n_iter = 0
+        self.n_solve = 0
+
+    def remove_beam(self, dofs: np.ndarray, ke: np.ndarray) -> None:
+        if self.valid:
+            self.valid = self.base.remove_beam(dofs, ke)
+
+    def invalidate(self) -> None:
+        self.valid = False
+
+    def solve(self, A: sp.csr_matrix, idx: np.ndarray, r_free: np.ndarray) -> np.ndarray:
+        """``A`` (ndof, ndof) current matrix ``K + K_c``; ``idx`` free dofs; returns x (nf,)."""
+        full = np.zeros(A.shape[0])
+
+        def matvec(x):
+            full[idx] = x
+            return (A @ full)[idx]
+
+        self.n_solve += 1
+        for attempt in range(2):
+            if not self.valid or attempt or len(idx) != len(self.base.idx) \
+                    or np.any(idx != self.base.idx):
+                self.base.refactor(A, idx)
+                self.valid = True
+            x, it = gmres(matvec, self.base.solve, r_free, self.rtol, self.maxit)
+            self.n_iter += it
+            if x is not None:
+                return x
+        return self.base.solve(r_free)  # fresh base = current matrix: exact

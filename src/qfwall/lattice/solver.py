@@ -44,7 +44,7 @@ from qfwall.lattice.contact import (
     contact_forces,
     contact_jacobians,
 )
-from qfwall.lattice.linsolve import LowRankSolver, _factor
+from qfwall.lattice.linsolve import ContactSolver, LowRankSolver
 from qfwall.lattice.mesh import Lattice
 
 
@@ -129,9 +129,10 @@ class Solver:
         self.u = np.zeros(self.ndof)
         self.broken: list[int] = []  # beam indices in the order they broke
         self.version = 0
-        self.ls = LowRankSolver()
+        self.ls = LowRankSolver()  # lattice matrix (no contact)
+        self.cls = ContactSolver()  # lattice + contacts
+        self.direct_below = 3000  # dofs: below, refactorize after each removal
         self._refactor = True
-        self.n_direct = 0
         self._K = self.net.matrix()
         # committed contact history (sorted keys)
         self.c_keys = np.zeros(0, np.int64)
@@ -166,21 +167,15 @@ class Solver:
         """Predictor solve ``K~ du = r`` on the free dofs (lattice + contact predictor)."""
         t0 = time.perf_counter()
         idx = np.flatnonzero(free)
-        ls = self.ls
-        small = len(idx) < ls.direct_below
-        if ls.lu is None or self._refactor or len(idx) != len(ls.idx):
-            ls.refactor(self._K, idx)
-            self._refactor = False
-        x = None
         if cs is not None and len(cs):
             xc = self.L.centres + u.reshape(-1, 3)[:, :2]
-            if not small:
-                x = ls.solve(r[idx], cs.element_matrices(self.mat.E_bar, xc))
-            if x is None:  # small system or many contacts: factorize K + K_c directly
-                K = self._K + cs.matrix(self.mat.E_bar, self.ndof, xc)
-                x = _factor(K[idx][:, idx]).solve(r[idx])
-                self.n_direct += 1
+            K = self._K + cs.matrix(self.mat.E_bar, self.ndof, xc)
+            x = self.cls.solve(K, idx, r[idx])
         else:
+            ls = self.ls
+            if ls.lu is None or self._refactor or len(idx) != len(ls.idx):
+                ls.refactor(self._K, idx)
+                self._refactor = False
             x = ls.solve(r[idx])
         self.timers["solve"] += time.perf_counter() - t0
         return idx, x
@@ -263,13 +258,17 @@ class Solver:
         if not self._still_linked(b):
             self._remove_groups()
         self.version += 1
+        ke = self.net.ke[b] * self.net.scale[b]
         if self.active.sum() != n_active or self.ls.lu is None:
             self._refactor = True
-        elif len(self.ls.idx) < self.ls.direct_below:  # small: refactorizing is cheaper
+            self.cls.invalidate()
+        elif len(self.ls.idx) < self.direct_below:  # small: refactorizing is cheaper
             self._refactor = True
-        elif not self._refactor:
-            ke = self.net.ke[b] * self.net.scale[b]
-            self._refactor = not self.ls.remove_beam(self.net.dofs[b], ke)
+            self.cls.invalidate()
+        else:
+            if not self._refactor:
+                self._refactor = not self.ls.remove_beam(self.net.dofs[b], ke)
+            self.cls.remove_beam(self.net.dofs[b], ke)
 
     def _remove_groups(self) -> None:
         """Remove the independent groups that lack sufficient supports (§2.4.3)."""
