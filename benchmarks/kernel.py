@@ -1,13 +1,17 @@
 """Benchmark of the material kernel (issue 3): point updates per second, JIT compile time.
 
-    docker/run python3 benchmarks/kernel.py [--n 1000000] [--repeat 3]
+    docker/run python3 benchmarks/kernel.py [--n 1000000] [--repeat 3] [--delta-D 0.02]
 
 For each regime (elastic, damage loading, unloading with closure, sliding) it builds 10^6
 committed states, checks that the points really are in that regime, and times one
 ``update`` call (stress + consistent tangent + trial state) after JIT warm-up, on one core
 (the kernel is a serial loop). Then it measures the JIT compile time of ``update`` in a fresh
 interpreter with an empty Numba cache, and with the cache it has just written.
-Goal (issue 3): >= 3e6 updates/s on one core.
+Goal (issue 3): >= 3e6 updates/s on one core. ``--delta-D`` is the damage increment per
+sub-interval of the step's ``int Y dD`` (``qfwall.material.damage_energy``; ``inf``: one
+trapezoid per step, the cost before issue 6); the "damage loading" line also reports the
+distribution of the points' damage increments (the sub-interval count grows with it), and a
+"snap-through" line times steps that take virgin points from D = 0 to D > 0.99 in one step.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import numpy as np
 
 from qfwall.material import MaterialParams, update
 from qfwall.material import layout as L
+from qfwall.material.damage_energy import DELTA_D
 
 BASE = dict(E=30e9, nu=0.2, eps0=1e-4, B0=4e-3, k0=4.5, formulation="consolidation",
             alpha0=6.5, mu0=2.89, closure=True, friction=False)
@@ -68,6 +73,11 @@ def regimes(n, rng):
     e4[:, 3:] += rng.choice([-1.0, 1.0], size=(n, 3)) * 4e-4
     new = step(e4, stf, propsf)
     out.append(("sliding", e4, stf, propsf, np.mean(new[:, L.W_MU] > stf[:, L.W_MU])))
+    e5 = np.zeros((n, 6))
+    e5[:, 0] = rng.uniform(5e-4, 2e-3, n)  # uniaxial stress strain, D -> 0.999 in one step
+    e5[:, 1:3] = -0.2 * e5[:, :1]
+    new = step(e5, zero, props)
+    out.append(("snap-through", e5, zero, props, np.mean(new[:, L.D] > 0.99)))
     return out
 
 
@@ -77,6 +87,7 @@ t = time.perf_counter()
 import numpy as np
 from qfwall.material import MaterialParams, update
 from qfwall.material import layout as L
+from qfwall.material.damage_energy import DELTA_D
 t_import = time.perf_counter() - t
 p = MaterialParams.from_mapping({base!r})
 t = time.perf_counter()
@@ -101,23 +112,30 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=1_000_000)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--delta-D", type=float, default=DELTA_D,
+                    help=f"damage increment per sub-interval of w_D (default {DELTA_D})")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     print(f"material kernel benchmark: n = {args.n} points, best of {args.repeat}, one thread; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (wall clock figures "
-          "are only meaningful on an idle machine)")
+          f"are only meaningful on an idle machine); delta_D = {args.delta_D:g}")
+    dD = args.delta_D
     for name, eps, state, props, frac in regimes(args.n, rng):
         sig, K, new, status = arrays(args.n)
-        update(eps[:10], state[:10], props[:10], sig[:10], K[:10], new[:10], status[:10])
+        update(eps[:10], state[:10], props[:10], sig[:10], K[:10], new[:10], status[:10], dD)
         best_cpu = best_wall = np.inf
         for _ in range(args.repeat):
             c, t = time.thread_time(), time.perf_counter()
-            update(eps, state, props, sig, K, new, status)
+            update(eps, state, props, sig, K, new, status, dD)
             best_wall = min(best_wall, time.perf_counter() - t)
             best_cpu = min(best_cpu, time.thread_time() - c)
         print(f"  {name:24s} {args.n / best_cpu / 1e6:6.2f} e6 updates/s per CPU second "
               f"({args.n / best_wall / 1e6:5.2f} e6/s wall clock; {100 * frac:5.1f} % of points "
               "in this regime)")
+        if name == "damage loading":
+            inc = np.percentile(new[:, L.D] - state[:, L.D], [50, 90, 99])
+            print(f"  {'':24s} damage increment per step: median {inc[0]:.3f}, 90 % {inc[1]:.3f},"
+                  f" 99 % {inc[2]:.3f}")
     for label, t_import, t_first in compile_times():
         print(f"  JIT, {label:22s}: first update call {t_first:6.2f} s "
               f"(import {t_import:.2f} s)")

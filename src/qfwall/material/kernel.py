@@ -16,7 +16,9 @@ import math
 import numba
 import numpy as np
 
+from qfwall.material import jitcache  # noqa: F401  (cache stamp over this package: first)
 from qfwall.material import layout as L
+from qfwall.material.damage_energy import DELTA_D, DISSIPATION_TRACE_FACTOR, damage_work
 from qfwall.material.spectral import (
     FASTMATH,
     eigvals,
@@ -25,8 +27,6 @@ from qfwall.material.spectral import (
     square,
 )
 
-#: eq. 4.58 prints k0/K <I1(C:eps)>_-; the spec reads the mean stress: <tr sig~>_- / (3 K)
-DISSIPATION_TRACE_FACTOR = 3.0
 #: floor of the closure reference r = max(I_max, R_FLOOR * eps0) (spec §2)
 R_FLOOR = 1e-3
 #: smallest theta used to divide in the sliding strain (eq. 4.80); theta > 0 in exact arithmetic
@@ -83,10 +83,11 @@ def _apply_C(lam, G2, v, out):
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, ef, sf, efp_inc,
-           dth, dCef):
-    """Update point ``p`` of the 2D/3D arrays. Everything after ``snew`` is 1D scratch of
+           dth, dCef, delta_D):
+    """Update point ``p`` of the 2D/3D arrays. ``eps`` to ``dCef`` are 1D scratch of
     shape (6,): no array view is created per point (their reference counting costs as much
-    as the law itself). Returns OK or FAILED."""
+    as the law itself). ``delta_D``: damage increment above which w_D is integrated along
+    the step's path (:mod:`qfwall.material.damage_energy`). Returns OK or FAILED."""
     for a in range(6):
         eps[a] = eps_all[p, a]
     E = pr[p, L.P_E]
@@ -295,7 +296,12 @@ def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, e
         snew[p, _S + a] = sig[p, a]
         snew[p, _E + a] = eps[a]
     snew[p, _WEXT] = sn[p, _WEXT] + dwext
-    snew[p, _WD] = sn[p, _WD] + 0.5 * (Yn + Yc) * (D - D_n)
+    # int Y dD along the step's strain path (eq. 4.62): one trapezoid (spec §3) when the
+    # increment is at most delta_D, else the refined path integral (damage_energy; tmp free)
+    dwD = 0.5 * (Yn + Yc) * (D - D_n)
+    if D - D_n > delta_D:
+        dwD = damage_work(sn, p, _E, eps, D_n, D, Yn, Yc, E, lam, G2, eps0, B0, k0, form, tmp)
+    snew[p, _WD] = sn[p, _WD] + dwD
     snew[p, _WMU] = sn[p, _WMU] + dwmu
 
     # any NaN/inf makes the sum non-finite
@@ -311,13 +317,16 @@ def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, e
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def update(eps, state_n, props, sig, tangent, state_new, status) -> int:
+def update(eps, state_n, props, sig, tangent, state_new, status, delta_D=DELTA_D) -> int:
     """Update ``n`` points (continuum spec §1-§4).
 
     eps (n,6) total strain at end of step, Mandel; state_n (n,NSTATE) committed state (read
     only); props (n,NPROPS) per-point properties (layout.P_*); outputs: sig (n,6) Mandel stress,
     tangent (n,6,6) consistent tangent in Mandel, tangent[p,i,j] = dsig_i/deps_j (row-major,
     non-symmetric), state_new (n,NSTATE) trial state, status (n,) int32 (layout.OK/FAILED).
+    ``delta_D``: damage increment above which the step's ``int Y dD`` is integrated along its
+    strain path (default ``damage_energy.DELTA_D``; ``inf``: one trapezoid per step, the
+    spec's first-order formula). Only ``w_D`` depends on it.
     Returns the number of failed points. A failed point (non-finite input or result) gets NaN
     stress and tangent and ``state_new = state_n``: never NaN without FAILED.
     """
@@ -343,7 +352,7 @@ def update(eps, state_n, props, sig, tangent, state_new, status) -> int:
                 good = False
         if good:
             st_p = _point(p, eps, state_n, props, sig, tangent, state_new, e_l, st, e2, ep, dD,
-                          tmp, sm, dk, ef, sf, efp_inc, dth, dCef)
+                          tmp, sm, dk, ef, sf, efp_inc, dth, dCef, delta_D)
             good = st_p == L.OK
         if good:
             status[p] = L.OK

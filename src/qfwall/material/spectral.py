@@ -7,7 +7,8 @@ Only first derivatives of isotropic spectral functions enter the consistent tang
 ``P_i = (t - e_j 1)(t - e_k 1) / ((e_i - e_j)(e_i - e_k))`` applied only to a principal value
 that is separated in sign from the other two, so the denominator never vanishes: repeated
 principal values on the same side of zero need no special case (no perturbation, no limit).
-NOTE: Numba's cache does not track this module: after editing it, touch kernel.py.
+Numba's per-file cache stamps miss edits of this module (it is inlined into the kernel):
+:mod:`qfwall.material.jitcache` stamps every cached function with the whole package.
 Eigenvalues: hybrid closed form (:func:`eigvals`); LAPACK (np.linalg.eigh) would cost ~1 us
 per point in Numba, several times the whole budget of an update.
 """
@@ -17,6 +18,8 @@ from __future__ import annotations
 import math
 
 import numba
+
+from qfwall.material import jitcache  # noqa: F401  (cache stamp over this package: first)
 
 SQRT2 = math.sqrt(2.0)
 #: LLVM fast-math flags that keep NaN/inf semantics (the kernel flags non-finite results)
