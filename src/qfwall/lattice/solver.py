@@ -311,8 +311,16 @@ class Solver:
         self.u_commit = self.u.copy()
         self._dropped = []
         rows.append(self._record(0, pb.path[0], 0, 0.0, np.zeros(self.ndof)))
+        du_last, dlam_last = np.zeros(self.ndof), np.zeros(pb.path.shape[1])
         for step in range(1, len(pb.path)):
             self._iters, self._res = 0, 0.0
+            u_before = self.u
+            dlam = pb.path[step] - pb.path[step - 1]
+            # initial guess of the predictor-corrector: the previous increment repeated when
+            # the load increment is the same (residual 1e-3 instead of 1 at the first
+            # iteration, measured), else prescribed dofs only
+            same = np.allclose(dlam, dlam_last, rtol=1e-9, atol=0.0) and np.any(dlam != 0)
+            self._guess = np.where(self.free(), du_last, 0.0) if same else np.zeros(self.ndof)
             done = False
             if self.opt.event_driven and not (self.opt.contact and len(self.c_keys)):
                 done = self._linear_increment(pb.path[step - 1], pb.path[step])
@@ -321,6 +329,7 @@ class Solver:
                 self.n_nonlinear += 1
                 trial = self._nonlinear_increment(pb.path[step])
             self._commit(trial)
+            du_last, dlam_last = self.u - u_before, dlam
             rows.append(self._record(step, pb.path[step], self._iters, self._res, self._f_prev))
             if callback is not None:
                 callback(rows[-1])
@@ -436,7 +445,7 @@ class Solver:
         """Equilibrium with contacts at ``lam`` by the predictor–corrector, then the
         saw-tooth removals at that load (one beam, re-equilibrate, repeat)."""
         F_ext = self.pb.F @ lam
-        u = self.u.copy()
+        u = self.u + self._guess
         u[self.fixed_index] = self.R @ lam
         while True:
             u, f_int, trial, it, res = self.equilibrium(u, self.u_commit, F_ext)
