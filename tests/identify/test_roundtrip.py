@@ -54,11 +54,11 @@ def test_sigmoid_on_axial_ratio_is_not_alpha0():
     stays proportional and both agree."""
     from qfwall.identify.inverse import fit_alpha0
 
-    x, theta = cycle_run(true_params(closure=True, friction=False), 2e-4).unloading()
+    x, theta = cycle_run(true_params(closure=True, friction=False), 2e-4).unloading("broken")
     assert fit_alpha0(x, theta).value == pytest.approx(TRUE["alpha0"], rel=1e-6)
     p = true_params(closure=True, friction=True)
     cyc = cycle_run(p, 2e-4)
-    x, theta = cyc.unloading()
+    x, theta = cyc.unloading("broken")
     assert abs(fit_alpha0(x, theta).value - TRUE["alpha0"]) > 0.1 * TRUE["alpha0"]
     e_u = C.strain_at_crack_strain(p, 2e-4)
     out = C.cycle(p, [e_u, -e_u])
@@ -77,3 +77,22 @@ def test_friction_energy_vanishes_at_zero_and_above_sliding_limit():
     assert f[0] == pytest.approx(0.0, abs=1e-12)
     assert f[1] > 0.1
     assert f[2] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_opened_proportion_counts_only_cracks_open_at_the_turn():
+    """'opened' = (C - C_u) / (B - C_u): with 100 broken beams of which 20 already touch at
+    the turning point and all of them touching at the end, it runs from 0 to 1; new breaks
+    during unloading enter the denominator."""
+    from qfwall.identify.chain import CycleRun
+
+    strain = np.array([0.0, 1.0, 0.5, 0.0, -0.5, -1.0])
+    broken = np.array([0.0, 100.0, 100.0, 100.0, 100.0, 110.0])
+    pairs = np.array([0.0, 20.0, 20.0, 60.0, 100.0, 110.0])
+    closed = np.where(broken > 0, pairs / np.maximum(broken, 1), 0.0)
+    cyc = CycleRun([1.0, -1.0], strain, strain, closed, np.zeros(6), broken=broken)
+    x, p = cyc.unloading("opened")
+    assert x == pytest.approx([1.0, 0.5, 0.0, -0.5, -1.0])
+    assert p == pytest.approx([0.0, 0.0, 0.5, 1.0, 1.0])
+    assert cyc.unloading("broken")[1] == pytest.approx(closed[1:])
+    with pytest.raises(ValueError, match="cracks.proportion"):
+        cyc.unloading("contacts")

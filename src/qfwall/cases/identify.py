@@ -96,6 +96,10 @@ SCHEMA = {
                       "(figs. 5.8-5.9); [] = no alpha0/mu0", list, check=_levels),
         "reference": Key(2e-4, "eps_f_max at which alpha0 and mu0 are identified (§5.2.2)",
                          float, check=positive),
+        "proportion": Key("opened", "lattice closed-crack proportion compared with theta: "
+                          "'opened' = fraction of the cracks open at the start of unloading "
+                          "that have closed; 'broken' = closed pairs / all broken beams",
+                          str, choices=("opened", "broken")),
         "unload_ratio": Key(-1.0, "unloading end / unloading start strain", float,
                             check=in_range(-5.0, 1.0, hi_open=True)),
         "increment": Key(5e-6, "strain increment of the lattice cycles", float, check=positive),
@@ -115,6 +119,9 @@ SCHEMA = {
         "points": Key(30, "mu0 values scanned (fig. 5.10)", int, check=_positive_int),
         "pick": Key("largest", "root kept when E_mu(mu0) = target has several", str,
                     choices=("largest", "smallest")),
+        "window": Key("cycle", "friction energy compared from the start of unloading "
+                      "('cycle', §5.2.2.2: at constant damage) or over the whole path "
+                      "('path', with the first loading)", str, choices=("cycle", "path")),
         "shear_ratio": Key(0.0, "continuum cycle: shear gamma_xy per unit loading strain", float,
                            check=non_negative),
     },
@@ -179,9 +186,10 @@ def chain_options(case: dict):
     k_max = k["max"] or K0_GRIDS.get(d["formulation"], (0.0, 1.0))[-1]
     return ChainOptions(
         formulation=d["formulation"], h_c=d["h_c"], E_E0_rule=d["E_E0_rule"],
-        B0_law=d["B0_law"], alpha0_level=c["reference"],
+        B0_law=d["B0_law"], alpha0_level=c["reference"], closure_proportion=c["proportion"],
         mu0_grid=tuple(np.linspace(m["min"], m["max"], m["points"])), mu0_pick=m["pick"],
-        mu0_shear_ratio=m["shear_ratio"], k0_grid=tuple(np.linspace(0.0, k_max, k["points"])),
+        mu0_shear_ratio=m["shear_ratio"], mu0_window=m["window"],
+        k0_grid=tuple(np.linspace(0.0, k_max, k["points"])),
         k0_closure=k["closure"], tension_steps=case["tension"]["steps"],
         shear_gamma_max=k["shear_gamma_max"], compression_strain_min=k["compression_strain_min"],
         steps_per_unit=c["steps_per_unit"], crack_passes=c["passes"])
@@ -236,6 +244,9 @@ def run_identify(case: dict, out: Path, log=print, lattice_from: Path | None = N
                                                       / lat["l_p"])),
                         "cycle_size": case["cracks"]["size"] or lat["width"],
                         "peak_size": case["k0"]["size"] or lat["width"]},
+            "cracks": {k: case["cracks"][k] for k in ("rotation_alpha", "proportion",
+                                                       "unload_ratio", "levels")},
+            "k0_case": {k: case["k0"][k] for k in ("contact", "size", "k_p")},
             "elapsed_lattice": t1 - t0 if reused is None else reused,
             "elapsed_identify": t2 - t1, "lattice_reused_from": str(lattice_from or ""),
             "lattice_timers": data.meta.get("timers", {}), "E_lattice": data.meta["E_lattice"]}

@@ -62,6 +62,11 @@ class CycleRun:
     closed: np.ndarray
     E_mu: np.ndarray
     volume: float | None = None  #: specimen volume of the cycle (m^3); None = the tension's
+    #: per-realization curves (strain, stress, n_broken, n_contacts, n_closed, E_mu, ...)
+    realizations: list = field(default_factory=list)
+    #: the other proportion definition, all contacts / broken beams (for the report)
+    closed_all: np.ndarray | None = None
+    broken: np.ndarray | None = None  #: mean broken beams per step
 
     def eps_f_max(self, E: float) -> float:
         """Crack strain ``eps - sigma/E`` where unloading starts."""
@@ -71,12 +76,37 @@ class CycleRun:
     def first_turn(self) -> int:
         return int(np.argmin(np.abs(self.strain - self.turning[0])))
 
-    def unloading(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(x, closed)`` on the unloading branch, ``x = eps / eps_u`` (see
-        :func:`qfwall.identify.continuum.unloading_closure`)."""
+    def unloading(self, proportion: str = "opened") -> tuple[np.ndarray, np.ndarray]:
+        """``(x, p)`` on the unloading branch, ``x = eps / eps_u`` (see
+        :func:`qfwall.identify.continuum.unloading_closure`: at constant damage it is the
+        continuum's ``tr eps_f / I_max``; the lattice's ``eps - sigma/E`` is not monotonic
+        once cracks close and cannot serve as abscissa).
+
+        ``proportion``: ``"broken"`` = closed-crack pairs / broken beams (``closed``);
+        ``"opened"`` = the fraction of the cracks open where unloading starts that have
+        closed since: ``(C - C_u) / (B - C_u)`` with ``C`` the closed pairs, ``B`` the
+        broken beams, ``C_u`` the closed pairs at the turning point. The lattice keeps
+        ~20 % of its broken beams in contact at the tensile peak (beams broken in shear or
+        rotation, pressed by the redistribution), while the continuum's theta is ~0 there
+        (eq. 4.70 at ratio 1): ``"opened"`` compares like with like."""
         i = self.first_turn()
         j = i + int(np.argmin(np.abs(self.strain[i:] - self.turning[1])))
-        return self.strain[i:j + 1] / self.strain[i], self.closed[i:j + 1]
+        x = self.strain[i:j + 1] / self.strain[i]
+        p = self.closed[i:j + 1]
+        if proportion == "broken":
+            return x, p
+        if proportion != "opened":
+            raise ValueError(f"cracks.proportion = {proportion!r}: valid values are "
+                             "'opened', 'broken'")
+        B = self.broken
+        if B is None and self.realizations:
+            n = self.strain.size
+            B = np.mean([np.asarray(r["n_broken"][:n], float) for r in self.realizations], axis=0)
+        if B is None:  # records without broken counts (synthetic): rescale the ratio
+            return x, (p - p[0]) / max(1.0 - p[0], 1e-300)
+        B = B[i:j + 1]
+        C = p * B
+        return x, (C - C[0]) / np.maximum(B - C[0], 1e-300)
 
 
 @dataclass
@@ -106,6 +136,8 @@ class ChainOptions:
     E_E0_rule: str = "peak_stress"
     B0_law: str = "weibull"
     alpha0_level: float = 2e-4
+    closure_proportion: str = "opened"
+    mu0_window: str = "cycle"
     closure_in_tension: bool = False
     mu0_grid: tuple = tuple(np.round(np.linspace(0.02, 1.0, 50), 4))
     mu0_pick: str = "largest"
@@ -268,7 +300,13 @@ def _identify_k0(data, base, values, opt, inv, curves, log) -> float:
             return C.compression_peak(q, opt.compression_strain_min)[0]
 
         r = solve_scalar("k0", f, run.peak, grid, "smallest")
-        r.extra.update(test=test, formulation=form)
+        r.extra.update(test=test, formulation=form,
+                       lattice_tension_peak=float(np.mean([np.max(t.stress)
+                                                           for t in data.tension])),
+                       # uniaxial / simple-shear damage thresholds of the continuum
+                       # (Mazars eps_eq: principal strains +-gamma/2 in simple shear)
+                       continuum_tension_threshold=float(p.E * p.eps0),
+                       continuum_shear_threshold=float(p.E * p.eps0 / (1.0 + p.nu)))
         key = "k0" if main else f"k0_{form}"
         inv[key] = r
         curves["k0"][form] = {"test": test, "grid": grid, "peaks": r.response,
@@ -289,9 +327,25 @@ def _cracks(data, base, E, values, opt, inv, curves, log) -> None:
     ref = int(np.argmin(np.abs(levels - opt.alpha0_level)))
     cyc = data.cycles[ref]
     lev = float(levels[ref])
-    x, p = cyc.unloading()
+    x, p = cyc.unloading(opt.closure_proportion)
     direct = fit_alpha0(x, p)
-    target = float(cyc.E_mu[-1])
+    xb, pb = cyc.unloading("broken")
+    other = fit_alpha0(xb, pb) if opt.closure_proportion != "broken" else direct
+    jump = float(np.max(np.abs(np.diff(p)))) if p.size > 1 else float("nan")
+    half = float(np.interp(0.5, p[::-1], x[::-1])) if p.size > 1 and p.max() > 0.5 else \
+        float("nan")
+    diag = {"proportion": opt.closure_proportion, "broken_at_turn": float(pb[0]),
+            "broken_at_end": float(pb[-1]), "opened_at_end": float(p[-1]),
+            "largest_step_change": jump, "x_at_half": half,
+            "sigmoid_fit_broken": other.value, "sigmoid_fit_broken_residual": other.residual,
+            "realizations": len(cyc.realizations)}
+    # §5.2.2.2: the friction energy "sur un cycle de charge-décharge-recharge à endommagement
+    # constant": from the start of unloading ("cycle") on both sides; the lattice also
+    # dissipates friction while its cracks form during the first loading, which the
+    # continuum (no friction on open cracks) cannot, so "path" compares unlike things
+    i_u = cyc.first_turn() if opt.mu0_window == "cycle" else 0
+    target = float(cyc.E_mu[-1] - cyc.E_mu[i_u])
+    key = "E_mu_cycle" if opt.mu0_window == "cycle" else "E_mu_end"
     if cyc.volume is not None:  # the continuum point stands for the cycle's specimen
         sp = Specimen(length=sp.length, width=cyc.volume / (sp.length * sp.thickness),
                       thickness=sp.thickness)
@@ -308,6 +362,7 @@ def _cracks(data, base, E, values, opt, inv, curves, log) -> None:
 
         x0 = values["alpha0"] if k else direct.value
         inv["alpha0"] = fit_alpha0_driver(x, p, theta_along, x0)
+        inv["alpha0"].extra.update(diag)
         inv["alpha0"].extra.update(eps_f_max=lev, direct_sigmoid_fit=direct.value,
                                    direct_sigmoid_residual=direct.residual,
                                    friction_in_fit=friction, mu0_in_fit=mu0, pass_=k + 1)
@@ -324,15 +379,21 @@ def _cracks(data, base, E, values, opt, inv, curves, log) -> None:
         def f_mu(m: float, p_mu=p_mu, turning=turning) -> float:
             r = C.friction_energy(C.with_params(p_mu, mu0=m), turning, sp,
                                   opt.mu0_shear_ratio, opt.steps_per_unit)
-            return r["E_mu_end"] if r["balance_ok"] else float("nan")
+            return r[key] if r["balance_ok"] else float("nan")
 
         inv["mu0"] = solve_scalar("mu0", f_mu, target, np.asarray(opt.mu0_grid), opt.mu0_pick)
+        inv["mu0"].extra.update(window=opt.mu0_window, lattice_E_mu_turn=float(cyc.E_mu[i_u]),
+                                lattice_E_mu_path=float(cyc.E_mu[-1]),
+                                lattice_E_mu_first_loading=float(cyc.E_mu[cyc.first_turn()]),
+                                volume=sp.V_d)
         values["mu0"] = mu0 = inv["mu0"].value
         friction = True
         log(f"pass {k + 1}: mu0 = {mu0:.4g} (target E_mu = {target:.4g} J, residual "
             f"{inv['mu0'].residual:.3g}, bracketed {inv['mu0'].bracketed}, roots "
             f"{[round(r, 4) for r in inv['mu0'].roots]})")
         curves["friction"] = {"lattice_strain": cyc.strain, "lattice_E_mu": cyc.E_mu,
+                              "lattice_turn": cyc.first_turn(), "window": opt.mu0_window,
+                              "lattice_E_mu_turn": float(cyc.E_mu[cyc.first_turn()]),
                               "turning": turning, "eps_f_max": lev,
                               "continuum": C.friction_energy(
                                   C.with_params(p_mu, mu0=mu0), turning, sp,
@@ -342,7 +403,7 @@ def _cracks(data, base, E, values, opt, inv, curves, log) -> None:
     p_fin = C.with_params(base, alpha0=values["alpha0"], mu0=values["mu0"], closure=True,
                           friction=values["mu0"] > 0)
     for c, lv in zip(data.cycles, levels, strict=True):
-        xc, pc = c.unloading()
+        xc, pc = c.unloading(opt.closure_proportion)
         e_c = C.strain_at_crack_strain(p_fin, float(lv))
         cl = C.unloading_closure(p_fin, float(lv), e_c * c.turning[1] / c.turning[0],
                                  opt.steps_per_unit)

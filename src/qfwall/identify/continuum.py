@@ -104,7 +104,9 @@ def unloading_closure(params: MaterialParams, eps_f_max: float, unload_to: float
 def friction_energy(params: MaterialParams, turning: np.ndarray, spec: Specimen,
                     shear_ratio: float = 0.0, steps_per_unit: float = 2e6) -> dict:
     """Friction energy of a load-unload-reload cycle through ``turning`` (eq. 5.8):
-    ``E_mu`` per step (J for ``V_d``), its final value ``E_mu_end``, the history, and
+    ``E_mu`` per step (J for ``V_d``), its final value ``E_mu_end``, its value where the
+    first loading ends ``E_mu_turn`` and the difference ``E_mu_cycle`` (the unload-reload at
+    constant damage of §5.2.2.2), the history, and
     ``balance_ok``: whether ``w_D + w_mu <= w_ext`` at the end (a violation flags a
     non-physical material response, e.g. a sliding strain divided by a vanishing theta)."""
     out = cycle(params, turning, steps_per_unit, shear_ratio)
@@ -112,7 +114,10 @@ def friction_energy(params: MaterialParams, turning: np.ndarray, spec: Specimen,
     # energy balance: what is dissipated cannot exceed the work put in (elastic energy >= 0)
     w_ext, w_D, w_mu = out["w_ext"][-1], out["w_D"][-1], out["w_mu"][-1]
     ok = bool(np.all(np.isfinite(out["w_mu"])) and w_D + w_mu <= w_ext * (1 + 1e-6) + 1e-12)
-    return {"E_mu": E_mu, "E_mu_end": float(E_mu[-1]), "exx": out["exx"], "sxx": out["sxx"],
+    turn = int(np.flatnonzero(out["phase"] == 0)[-1])  # end of the first loading
+    return {"E_mu": E_mu, "E_mu_end": float(E_mu[-1]), "E_mu_turn": float(E_mu[turn]),
+            "E_mu_cycle": float(E_mu[-1] - E_mu[turn]), "turn": turn,
+            "exx": out["exx"], "sxx": out["sxx"],
             "D": out["D"], "balance_ok": ok, "W_ext": spec.V_d * float(w_ext)}
 
 

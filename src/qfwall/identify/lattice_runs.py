@@ -81,17 +81,36 @@ def tension_runs(results: list[dict]) -> list[TensionRun]:
 
 
 def cycle_run(results: list[dict], turning: list, volume: float | None = None) -> CycleRun:
-    """Mean over realizations (same path, so same steps) of one load-unload-reload; the
-    closed-crack proportion is the ratio of the mean contacts to the mean broken beams."""
+    """Mean over realizations (same path, so same steps) of one load-unload-reload.
+
+    Closed-crack proportion (§4.5.2: "le nombre de contacts détectés est normalisé par
+    rapport au nombre de fissures"): the contacts between particles whose beam is broken
+    (the lattice's ``closed_ratio * n_broken``), summed over the realizations, over the
+    broken beams summed likewise (a ratio of sums: realizations weigh by their cracks).
+    Contacts between particles that never shared a beam (Voronoi cells touching at a
+    corner, particles rotated against a non-neighbour) are not cracks closing; the ratio
+    with every contact is kept in ``closed_all`` for the report."""
     n = min(len(r["curves"]["strain"]) for r in results)
 
+    def col(r, key):
+        return np.asarray(r["curves"][key][:n], float)
+
     def mean(key):
-        return np.mean([np.asarray(r["curves"][key][:n], float) for r in results], axis=0)
+        return np.mean([col(r, key) for r in results], axis=0)
 
     broken = mean("n_broken")
-    closed = np.where(broken > 0, mean("n_contacts") / np.maximum(broken, 1e-300), 0.0)
+    closed_pairs = np.mean([col(r, "closed_ratio") * col(r, "n_broken") for r in results],
+                           axis=0)
+    safe = np.maximum(broken, 1e-300)
+    closed = np.where(broken > 0, closed_pairs / safe, 0.0)
+    closed_all = np.where(broken > 0, mean("n_contacts") / safe, 0.0)
+    keep = ("strain", "stress", "n_broken", "n_contacts", "closed_ratio", "E_mu", "E_F",
+            "E_tot", "eps_xx_c", "eps_yy_c", "theta")
+    reals = [{k: col(r, k) for k in keep if k in r["curves"]} | {"seed": r.get("seed")}
+             for r in results]
     return CycleRun(list(turning), mean("strain"), mean("stress"), closed, mean("E_mu"),
-                    volume=volume)
+                    volume=volume, realizations=reals, closed_all=closed_all,
+                    broken=broken)
 
 
 def peak_run(results: list[dict]) -> PeakRun:

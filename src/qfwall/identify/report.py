@@ -55,69 +55,121 @@ def _explain(res: Identification, meta: dict) -> dict[str, str]:
                 f"({_g(st['B0_of_means'])}). The thesis' own table 5.1 is not consistent with "
                 "eq. 5.6: its mean energies (2.023 J, 5.683 J) give 5.46e-3, not 4.483e-3. "
                 "E_F0 is the fracture energy at the last step of each realization.")
+    ex["alpha0"] = "no lattice load-unload cycle in the campaign: alpha0 not identified"
+    ex["mu0"] = ("not identified: no lattice cycle, or the lattice cycle dissipated no friction "
+                 "energy over the compared window (mu0.window)")
+    ex.update(_explain_cracks(res, meta))
+    ex.update(_explain_k0(res, meta))
+    return ex
+
+
+def _explain_cracks(res: Identification, meta: dict) -> dict[str, str]:
+    inv, ex = res.inverses, {}
     a = inv.get("alpha0")
-    clo = res.curves.get("closure") or []
-    lo = [float(v["closed"][v["x"] > 0.2].mean()) for v in clo if (v["x"] > 0.2).any()]
-    hi = [float(v["closed"][v["x"] < -0.2].mean()) for v in clo if (v["x"] < -0.2).any()]
-    ex["alpha0"] = ("driver-based least squares along the same unloading, with the mu0 found"
-                    + (f" (the plain sigmoid fit on the axial ratio gives "
-                       f"{_g(a.extra.get('direct_sigmoid_fit'))})" if a else "")
-                    + ". The lattice proportion (contacts / broken beams) is not a sigmoid from "
-                    "0 to 1 here: "
-                    + (f"{min(lo):.2f}-{max(lo):.2f} of the broken beams are in contact while the "
-                       f"cracks are open and {min(hi):.2f}-{max(hi):.2f} once closed, with a jump "
-                       "at zero crack strain; the fit then makes the sigmoid as steep as the "
-                       "jump (large alpha0) and the residual stays ~0.1. " if lo and hi else "")
-                    + "Few realizations on a small cycle specimen (one or two macro-cracks) give "
-                    "an abrupt closure; the thesis averaged 50 realizations of the 0.1 m square "
-                    "(many cracks closing at different strains: a smooth sigmoid).")
+    cr = meta.get("cracks", {})
+    rot = cr.get("rotation_alpha")
+    if a is not None:
+        e = a.extra
+        ex["alpha0"] = (
+            f"driver-based least squares along the same unloading at eps_f_max = "
+            f"{_g(e.get('eps_f_max'))} (plain sigmoid fit of eq. 4.70: "
+            f"{_g(e.get('direct_sigmoid_fit'))}), on the mean of {e.get('realizations', '?')} "
+            f"lattice cycle(s) with the top-support rotation alpha = {_g(rot)} of eq. 3.4. "
+            "Abscissa on both sides: eps / eps_u (= tr eps_f / I_max of the continuum at "
+            "constant damage). Proportion compared: "
+            + ("the fraction of the cracks open at the start of unloading that have closed "
+               f"('opened'); {_g(e.get('broken_at_turn'))} of the broken beams are already "
+               "in contact at the tensile turning point (the continuum's theta is ~0 there), "
+               f"{_g(e.get('broken_at_end'))} at the end of unloading; with the raw ratio "
+               f"closed pairs / broken beams the sigmoid fit gives "
+               f"{_g(e.get('sigmoid_fit_broken'))}. "
+               if e.get("proportion") == "opened" else
+               "closed pairs / broken beams ('broken'). ")
+            + f"Largest change of the proportion between two steps: "
+            f"{_g(e.get('largest_step_change'))}; it crosses 0.5 at eps/eps_u = "
+            f"{_g(e.get('x_at_half'))} (eq. 4.70: 0). "
+            "Without the rotation (alpha = 0) the lattice's crack faces fit back exactly and "
+            "nearly all cracks close in one step at zero strain (session-1 alpha0 = 92, and "
+            "demos/identify/diagnostics: 0.19 -> 0.89 in one 5e-6 step on a 0.1 m square), "
+            "as the thesis reports without perturbation (fig. 3.36a); the thesis keeps the "
+            "rotation for every reference cycle (end of §3.6.1). The rotation amplitude is "
+            "not printed in the thesis (it follows Nouailletas' measurement, fig. 3.43), so "
+            "alpha0 depends on this choice.")
     m = inv.get("mu0")
-    ex["mu0"] = ("Conventions differ: this project's cone is sqrt(J2) <= -mu0 tr(sigma_f) "
-                 "(continuum spec §2); the thesis' 2.89 read as sqrt(3 J2) <= mu |I1/3| is "
-                 f"{MU0_THESIS_ON_OUR_SCALE:.3f} on this scale. A near-uniaxial closed crack "
-                 "never slides for mu0 > 1/sqrt(3) = 0.577, so E_mu(mu0) rises from 0 at mu0 = 0 "
-                 "and drops to 0 near 0.58: two roots in general"
-                 + (f" ({', '.join(_g(r) for r in m.roots)}); the '{res.options.mu0_pick}' one is "
-                    "kept" if m and len(m.roots) > 1 else "")
-                 + (". The lattice friction energy is out of the continuum's reach: the "
-                    "closest value is reported (not bracketed)." if m and not m.bracketed
-                    else ".")
-                 + (f" {m.extra['rejected']} scanned mu0 value(s) gave a continuum friction "
-                    "energy above the work put in (energy balance violated: a non-physical "
-                    "material-kernel response at small mu0); they are excluded."
-                    if m is not None and m.extra.get("rejected") else "")
-                 + (f" The lattice target ({_g(m.target)} J) is "
-                    f"{100 * m.target / max(np.nanmax(m.response), 1e-300):.2g} % of the "
-                    "continuum's "
-                    "largest cycle friction energy, so the root sits where the continuum's "
-                    "E_mu vanishes, just below 1/sqrt(3): mu0 is then set by the cone geometry "
-                    "more than by the lattice energy - as the thesis' own value read on this "
-                    "scale (0.556)." if m is not None and m.response is not None
-                    and m.target < 0.2 * np.nanmax(m.response) else ""))
+    if m is not None:
+        e = m.extra
+        frac = (100 * m.target / np.nanmax(m.response)
+                if m.response is not None and np.isfinite(m.response).any() else float("nan"))
+        ex["mu0"] = (
+            "Conventions differ: this project's cone is sqrt(J2) <= -mu0 tr(sigma_f) "
+            "(continuum spec §2); the thesis' 2.89 read as sqrt(3 J2) <= mu |I1/3| is "
+            f"{MU0_THESIS_ON_OUR_SCALE:.3f} on this scale. Target: the lattice friction energy "
+            + ("from the start of unloading to the end of the reload (§5.2.2.2, 'at constant "
+               f"damage'): {_g(m.target)} J of the {_g(e.get('lattice_E_mu_path'))} J of the "
+               f"whole path, {_g(e.get('lattice_E_mu_first_loading'))} J being dissipated "
+               "during the first loading, while cracks form (the continuum has no friction on "
+               "open cracks); "
+               if e.get("window") == "cycle" else
+               f"over the whole path: {_g(m.target)} J; ")
+            + f"same path ratios and same volume ({_g(e.get('volume'))} m3) on both sides. "
+            "A near-uniaxial closed crack never slides for mu0 > 1/sqrt(3) = 0.577, so "
+            "E_mu(mu0) rises from 0 at mu0 = 0 and drops to 0 near 0.58"
+            + (f"; roots {', '.join(_g(r) for r in m.roots)}, the "
+               f"'{res.options.mu0_pick}' one kept" if len(m.roots) > 1 else "")
+            + ("; the lattice energy is out of the continuum's reach (closest value, not "
+               "bracketed)" if not m.bracketed else "")
+            + (f"; {e['rejected']} scanned value(s) violated the energy balance and were "
+               "excluded" if e.get("rejected") else "")
+            + f". The target is {frac:.2g} % of the continuum's largest cycle friction energy: "
+            "the lattice's cracks slide little in a uniaxial cycle compared with the "
+            "continuum's, whose deviatoric crack stress at small mu0 slides freely; the root "
+            "then sits where E_mu vanishes, just below 1/sqrt(3), set by the cone geometry "
+            "more than by the energy - as the thesis' value read on this scale (0.556).")
+    return ex
+
+
+def _explain_k0(res: Identification, meta: dict) -> dict[str, str]:
+    inv, ex = res.inverses, {}
     for form in ("consolidation", "dissipation"):
         if f"k0_{form}" in inv:
             r = inv[f"k0_{form}"]
             ex[f"k0_{form}"] = (f"{form} from the lattice {r.extra['test']} peak "
                                 f"{r.target / 1e6:.3g} MPa; the continuum peak spans "
-                                f"{r.response.min() / 1e6:.3g}-{r.response.max() / 1e6:.3g} MPa "
+                                f"{np.nanmin(r.response) / 1e6:.3g}-"
+                                f"{np.nanmax(r.response) / 1e6:.3g} MPa "
                                 f"over k0 in [{r.grid[0]:.3g}, {r.grid[-1]:.3g}]"
                                 + ("" if r.bracketed else " (not reached: closest k0)") + ".")
     k = inv.get("k0")
-    ex["k0"] = ("In this project's reading the consolidation formulation leaves the peak at the "
-                "damage threshold (it only slows the post-peak softening), so the simple-shear "
-                "peak barely depends on k0 and the inverse analysis is weak; the dissipation "
-                "formulation raises the compression peak with k0 and forbids compressive "
-                "failure near k0 = 0.5 (continuum spec §1). The k0 runs use closure "
-                f"{'on' if res.options.k0_closure else 'off'} (with closure on, the scalar theta "
-                "restores the full stiffness in compression and half of it at zero crack trace, "
-                "so neither test has a peak)."
-                + ("" if k is None or k.bracketed else " Here the lattice peak is outside the "
-                   "continuum's range over the scanned k0: the closest k0 is reported.")
-                + ("" if k is None or k.response is None else
-                   f" Over k0 in [{k.grid[0]:.3g}, {k.grid[-1]:.3g}] the continuum "
-                   f"{k.extra.get('test', '')} peak spans {k.response.min() / 1e6:.3g}-"
-                   f"{k.response.max() / 1e6:.3g} MPa against the lattice's "
-                   f"{k.target / 1e6:.3g} MPa."))
+    if k is None:
+        ex["k0"] = "no lattice test for this formulation"
+        return ex
+    e = k.extra
+    kc = meta.get("k0_case", {})
+    if e.get("test") == "shear":
+        ex["k0"] = (
+            "Not identifiable from the shear peak in this project's reading: with "
+            "D = 1 - (Y0/Y) exp(-(B0/kappa)(Y - Y0)) the stress after the threshold is the "
+            "threshold stress times exp(-(B0/kappa)(Y - Y0)) <= 1, so kappa (k0) only slows "
+            "the softening and the simple-shear peak is the threshold E eps0/(1 + nu) = "
+            f"{_g(e.get('continuum_shear_threshold', float('nan')) / 1e6)} MPa for every k0 "
+            f"(scan: {np.nanmin(k.response) / 1e6:.3g}-{np.nanmax(k.response) / 1e6:.3g} MPa "
+            f"over k0 in [{k.grid[0]:.3g}, {k.grid[-1]:.3g}]). The thesis' eq. 4.61 instead "
+            "'retarde l'apparition du pic' (§4.4.3): a difference of model reading, not of "
+            f"data. The lattice simple-shear peak is {_g(k.target / 1e6)} MPa, "
+            f"{_g(k.target / e.get('lattice_tension_peak', float('nan')))} x its tension peak "
+            f"({_g(e.get('lattice_tension_peak', float('nan')) / 1e6)} MPa; continuum ratio "
+            "1/(1 + nu)): the same macroscopic conditions (eps_yy = 0 by the held top "
+            "platen, free lateral faces) but rigid platens on two particle layers and a "
+            f"{_g(kc.get('size') or meta.get('lattice', {}).get('width'))} m square: once the "
+            "inclined cracks open, the blocked dilatancy puts the struts between them in "
+            "compression and they keep carrying shear, which a scalar isotropic damage at "
+            "eps_yy = 0 cannot (see demos/identify/diagnostics for the vertical reaction). "
+            "The closest k0 of the scan is reported.")
+    else:
+        ex["k0"] = (f"from the lattice compression peak {_g(k.target / 1e6)} MPa; the "
+                    f"continuum peak spans {np.nanmin(k.response) / 1e6:.3g}-"
+                    f"{np.nanmax(k.response) / 1e6:.3g} MPa over k0 in "
+                    f"[{k.grid[0]:.3g}, {k.grid[-1]:.3g}].")
     return ex
 
 
