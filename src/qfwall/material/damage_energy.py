@@ -47,7 +47,7 @@ DELTA_M = 5e-2
 #: most sub-intervals per step (reached only for dD > M_MAX * DELTA_D, i.e. never)
 M_MAX = 200
 #: bisection steps locating a kink of D(s) (loading onset, early cap) to 2^-N of a sub-interval
-N_BISECT = 10
+N_BISECT = 6
 #: D_tr(eps_n) >= D_n - ONSET_TOL: the step continues loading from s = 0 (no bisection)
 ONSET_TOL = 1e-12
 
@@ -95,17 +95,24 @@ def _D_at(sn, p, col, eps, v, mat, s) -> float:
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def _crossing(sn, p, col, eps, v, mat, lo, hi, level, strict) -> float:
-    """Bisection (N_BISECT halvings) for where ``D_tr(eps(s))`` first exceeds ``level`` in
-    ``[lo, hi]`` (``> level`` if ``strict`` else ``>= level``; false at ``lo``, true at
-    ``hi``)."""
+def _crossing(sn, p, col, eps, v, mat, lo, hi, g_lo, g_hi, level, strict) -> float:
+    """Where ``D_tr(eps(s))`` first exceeds ``level`` in ``[lo, hi]`` (``> level`` if
+    ``strict`` else ``>= level``; false at ``lo``, true at ``hi``): N_BISECT halvings, then
+    linear interpolation of ``D_tr - level`` in the last bracket when both ends are known
+    and finite (``g_lo``, ``g_hi``: ``D_tr`` at the ends, NaN if unknown)."""
     for _ in range(N_BISECT):
         mid = 0.5 * (lo + hi)
         g = _D_at(sn, p, col, eps, v, mat, mid)
         if g > level or (not strict and g >= level):
             hi = mid
+            g_hi = g
         else:
             lo = mid
+            g_lo = g
+    a = level - g_lo
+    d = g_hi - g_lo
+    if math.isfinite(a) and math.isfinite(d) and d > 0.0 and 0.0 <= a <= d:
+        return lo + (hi - lo) * (a / d)
     return 0.5 * (lo + hi)
 
 
@@ -178,22 +185,28 @@ def damage_work(sn, p, col, eps, D_n, D, Yn, Yc, E, lam, G2, eps0, B0, k0, form,
     # (D_tr(eps_n) = D_n to round-off and D_tr > D_n at the first node)
     inv_m = 1.0 / m
     k = 1
-    g = D
+    g = math.nan  # D_tr at node k (unknown at s = 1)
+    g_prev = math.nan  # D_tr at node k - 1
     while k < m:
         g = _D_at(sn, p, col, eps, v, mat, k * inv_m)
         if g > D_n:
             break
+        g_prev = g
         k += 1
     s_on = 0.0
     g_first = g  # D_tr at the first node of the grid on [0, 1]: reused
-    if k > 1 or _D_at(sn, p, col, eps, v, mat, 0.0) < D_n - ONSET_TOL:
-        s_on = _crossing(sn, p, col, eps, v, mat, (k - 1) * inv_m, k * inv_m, D_n, True)
+    if k == 1:
+        g_prev = _D_at(sn, p, col, eps, v, mat, 0.0)
+    if k > 1 or g_prev < D_n - ONSET_TOL:
+        s_on = _crossing(sn, p, col, eps, v, mat, (k - 1) * inv_m, k * inv_m, g_prev, g, D_n,
+                         True)
         g_first = math.nan
     w, s_hit = _pairs(sn, p, col, eps, v, mat, D_n, D, Yn, b, c, s_on, 1.0, m, g_first)
     if s_hit >= 0.0:
         # D_tr rose above D_{n+1} inside the step and fell back (D_{n+1} only sees the end):
         # D(s) is capped from s_sat on, integrate up to that kink
         h = (1.0 - s_on) / m
-        s_sat = _crossing(sn, p, col, eps, v, mat, max(s_hit - h, s_on), s_hit, D, False)
+        s_sat = _crossing(sn, p, col, eps, v, mat, max(s_hit - h, s_on), s_hit, math.nan,
+                          math.nan, D, False)
         w, s_hit = _pairs(sn, p, col, eps, v, mat, D_n, D, Yn, b, c, s_on, s_sat, m, math.nan)
     return w
