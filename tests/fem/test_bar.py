@@ -165,5 +165,7 @@ def test_energy_balance(run):
     w_D = np.array([r["w_D_total"] for r in d.rows])
     np.testing.assert_allclose(w_ext, work, rtol=1e-6, atol=1e-9 * work.max())
     assert np.all(w_D <= w_ext * 1.002 + 1e-12), np.max(w_D / np.maximum(w_ext, 1e-30))
-    # at the end almost all the work is dissipated (1 % of the peak force remains)
-    assert w_D[-1] > 0.98 * w_ext[-1]
+    # at the end the work is dissipated or stored: the stored (damaged-elastic) energy is
+    # 1/2 R u (secant unloading to the origin; 1 % of the peak force remains)
+    stored = 0.5 * R[-1] * u[-1]
+    assert abs(w_D[-1] + stored - w_ext[-1]) <= 0.01 * w_ext[-1], (w_D[-1], stored, w_ext[-1])
