@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import time
+
 import dolfinx
 import numpy as np
 from petsc4py import PETSc
 
 SOLVERS = ("mumps", "gmres-gamg", "hypre")
+#: MUMPS fill-reducing orderings (ICNTL(7)); "auto" lets MUMPS choose (METIS when built in)
+MUMPS_ORDERINGS = {"amd": 0, "amf": 2, "scotch": 3, "pord": 4, "metis": 5, "qamd": 6,
+                   "auto": 7}
 
 
 def rigid_body_modes(V: dolfinx.fem.FunctionSpace) -> PETSc.NullSpace:
@@ -49,9 +54,16 @@ class LinearSolver:
     """
 
     def __init__(self, comm, kind: str = "mumps", rtol: float = 1e-10, mumps_icntl_14: int = 200,
-                 near_nullspace: PETSc.NullSpace | None = None, prefix: str = "qfwall_"):
+                 near_nullspace: PETSc.NullSpace | None = None, prefix: str = "qfwall_",
+                 mumps_ordering: str = "auto", mumps_blr: float = 0.0):
         if kind not in SOLVERS:
             raise ValueError(f"solver.linear = {kind!r}: valid solvers are {', '.join(SOLVERS)}")
+        if mumps_ordering not in MUMPS_ORDERINGS:
+            raise ValueError(f"solver.mumps_ordering = {mumps_ordering!r}: valid are "
+                             f"{', '.join(MUMPS_ORDERINGS)}")
+        if not 0.0 <= mumps_blr < 1.0:
+            raise ValueError(f"solver.mumps_blr = {mumps_blr!r}: give 0 (off) or a dropping "
+                             "tolerance in (0, 1), e.g. 1e-8")
         self.kind = kind
         self.ksp = PETSc.KSP().create(comm)
         self.ksp.setOptionsPrefix(prefix)
@@ -62,6 +74,15 @@ class LinearSolver:
             opts[f"{prefix}pc_type"] = "lu"
             opts[f"{prefix}pc_factor_mat_solver_type"] = "mumps"
             opts[f"{prefix}mat_mumps_icntl_14"] = mumps_icntl_14
+            opts[f"{prefix}mat_mumps_icntl_7"] = MUMPS_ORDERINGS[mumps_ordering]
+            if mumps_blr > 0.0:
+                # block low-rank factors (ICNTL(35) = 2, dropping CNTL(7)): approximate, so
+                # they precondition GMRES, which makes the solution exact to ``rtol``
+                opts[f"{prefix}mat_mumps_icntl_35"] = 2
+                opts[f"{prefix}mat_mumps_cntl_7"] = mumps_blr
+                opts[f"{prefix}ksp_type"] = "gmres"
+                opts[f"{prefix}ksp_rtol"] = rtol
+                opts[f"{prefix}ksp_max_it"] = 200
         else:
             opts[f"{prefix}ksp_type"] = "gmres"
             opts[f"{prefix}ksp_gmres_restart"] = 200
@@ -74,13 +95,19 @@ class LinearSolver:
                 opts[f"{prefix}pc_hypre_type"] = "boomeramg"
         self.ksp.setFromOptions()
         self.iterations = 0
+        #: factorisations (``solve``: operator set up) and solves with existing factors
+        #: (every right-hand side, including those of ``solve``), with their times (s)
+        self.counts = {"setups": 0, "backsolves": 0}
+        self.times = {"setup": 0.0, "backsolve": 0.0}
 
     def resolve(self, rhs: list[PETSc.Vec], out: list[PETSc.Vec]) -> bool:
         """Solve with the operator and factors of the last :meth:`solve` (the matrix must
         not have changed since: PETSc then reuses the factorisation)."""
+        t0 = time.perf_counter()
         try:
             for b, x in zip(rhs, out, strict=True):
                 self.ksp.solve(b, x)
+                self.counts["backsolves"] += 1
                 self.iterations = self.ksp.getIterationNumber()
                 if self.ksp.getConvergedReason() < 0 or not np.isfinite(x.norm()):
                     raise PETSc.Error(self.ksp.getConvergedReason())
@@ -88,11 +115,36 @@ class LinearSolver:
             self.ksp.reset()
             self.ksp.setFromOptions()
             return False
+        finally:
+            self.times["backsolve"] += time.perf_counter() - t0
         return True
 
-    def solve(self, A: PETSc.Mat, rhs: list[PETSc.Vec], out: list[PETSc.Vec]) -> bool:
-        """Solve ``A x_i = b_i`` for every right-hand side (one factorisation)."""
+    def solve(self, A: PETSc.Mat, rhs: list[PETSc.Vec], out: list[PETSc.Vec],
+              symmetric: bool = False) -> bool:
+        """Solve ``A x_i = b_i`` for every right-hand side (one factorisation).
+
+        ``symmetric`` (MUMPS): ``A`` is symmetric (the secant matrix after symmetric
+        Dirichlet elimination): LDL^T (``pc_type cholesky``, MUMPS SYM = 2, pivoting)
+        instead of LU, ~1.7x faster (wall, h = 0.10). Switching between the two redoes
+        the symbolic analysis once."""
         if self.near_nullspace is not None:
             A.setNearNullSpace(self.near_nullspace)
+        if self.kind == "mumps":
+            A.setOption(PETSc.Mat.Option.SYMMETRIC, symmetric)
+            pc = self.ksp.getPC()
+            kind = "cholesky" if symmetric else "lu"
+            if pc.getType() != kind:
+                pc.setType(kind)
+                pc.setFactorSolverType("mumps")
         self.ksp.setOperators(A)
+        t0 = time.perf_counter()
+        try:  # the factorisation (LU) or preconditioner set-up, timed apart
+            self.ksp.setUp()
+        except PETSc.Error:
+            self.ksp.reset()
+            self.ksp.setFromOptions()
+            return False
+        finally:
+            self.counts["setups"] += 1
+            self.times["setup"] += time.perf_counter() - t0
         return self.resolve(rhs, out)

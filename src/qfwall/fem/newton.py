@@ -32,7 +32,10 @@ import numpy as np
 from mpi4py import MPI
 
 from qfwall.fem.linsolve import LinearSolver
+from qfwall.fem.secant import Anderson
 from qfwall.fem.system import System
+
+ACCELERATIONS = ("none", "anderson")
 
 
 @dataclass
@@ -51,6 +54,22 @@ class NewtonOptions:
     #: with the secant matrix, assemble and factorise it only every this many iterations
     #: (1 = every iteration; in between only back-substitutions with the last factors)
     secant_refactor: int = 1
+    #: ... and also as soon as an iteration with the old factors reduced the residual by
+    #: less than this factor (``r_k > rate r_{k-1}``; 0 = off)
+    secant_refactor_rate: float = 0.0
+    #: acceleration of the secant fixed point: "none" or "anderson" (:class:`Anderson`)
+    acceleration: str = "none"
+    #: Anderson: number of previous iterates combined
+    anderson_depth: int = 5
+    #: Anderson: forget the history when the matrix is re-factorised (secant_refactor > 1)
+    anderson_reset_on_refactor: bool = True
+    #: Anderson: restart from the plain increment when the residual did not decrease
+    anderson_restart: bool = True
+    #: Anderson: give it up for the rest of the step (plain secant iterations) after this
+    #: many iterations without a new lowest residual (0 = never)
+    anderson_patience: int = 10
+    #: factorise the (symmetric) secant matrix as LDL^T (MUMPS Cholesky) instead of LU
+    secant_cholesky: bool = True
 
 
 @dataclass
@@ -83,6 +102,8 @@ class Newton:
         self.comm = system.comm
         #: residual norms of every converged step (diagnostics, rate tests)
         self.history: list[list[float]] = []
+        #: steps in which Anderson acceleration was given up (``anderson_patience``)
+        self.accel_dropped = 0
 
     def _update_state(self) -> int:
         failed = self.sys.q.update()
@@ -101,6 +122,13 @@ class Newton:
         if opt.tangent not in ("consistent", "secant", "auto"):
             raise ValueError(f"solver.tangent = {opt.tangent!r}: valid are consistent, secant, "
                              "auto")
+        if opt.acceleration not in ACCELERATIONS:
+            raise ValueError(f"solver.acceleration = {opt.acceleration!r}: valid are "
+                             f"{', '.join(ACCELERATIONS)}")
+        accel = None
+        if opt.acceleration == "anderson":
+            accel = Anderson(opt.anderson_depth, self.comm, np.append(free, False))
+        best = (np.inf, 0)  # lowest residual norm of the step and its iteration
         secant = opt.tangent == "secant"
         max_it = opt.secant_max_iterations if secant else opt.max_iterations
         stalls = 0
@@ -124,6 +152,14 @@ class Newton:
             else:
                 stalls = 0
             res.append(rnorm)
+            if accel is not None and stalls and opt.anderson_restart:
+                accel.reset()  # safeguard: the combination did not lower the residual
+            if rnorm < best[0]:
+                best = (rnorm, it)
+            elif accel is not None and secant and opt.anderson_patience \
+                    and it - best[1] >= opt.anderson_patience:
+                accel = None  # no new lowest residual for a while: plain secant from here
+                self.accel_dropped += 1
             if not np.isfinite(rnorm):
                 return StepResult(False, it, lam, res, "non-finite residual")
             xD = s.bc_increment(lam)
@@ -141,6 +177,8 @@ class Newton:
                 s.q.tangent = "secant"
                 if self._update_state():  # same iterate, secant matrix
                     return StepResult(False, it, lam, res, "material kernel failed at some points")
+                if accel is not None:
+                    accel.reset()
             minus_r = R.copy()
             minus_r.scale(-1.0)
             rhs = [(minus_r, xD.copy())]
@@ -149,7 +187,10 @@ class Newton:
                             s.bc_increment(0.0, dlam_ref=True).copy()))
             # reuse the secant factors: only when no constrained value moves (no lifting)
             reuse = (secant and factored_at is not None
-                     and it - factored_at < opt.secant_refactor and stalls == 0
+                     and it - factored_at < opt.secant_refactor
+                     and (stalls == 0 or accel is not None)
+                     and (opt.secant_refactor_rate == 0.0
+                          or res[-1] <= opt.secant_refactor_rate * res[-2])
                      and all(s.norm(x.array_r) == 0.0 for _, x in rhs))
             if reuse:
                 t0 = time.perf_counter()
@@ -159,12 +200,17 @@ class Newton:
                 A = s.jacobian()
                 t0 = time.perf_counter()
                 bs = s.eliminate(A, rhs)
-                ok = self.solver.solve(A, bs, s.du[: len(bs)])
+                ok = self.solver.solve(A, bs, s.du[: len(bs)],
+                                       symmetric=secant and opt.secant_cholesky)
                 factored_at = it if secant else None
+                if accel is not None and opt.anderson_reset_on_refactor \
+                        and opt.secant_refactor > 1:  # (with 1 it would never act)
+                    accel.reset()
             s.timers["solve"] += time.perf_counter() - t0
             if not ok:
                 return StepResult(False, it, lam, res, "linear solver failed")
             du = s.du[0]
+            dlam = 0.0
             if control is not None:
                 c_u = self._cdot(control, self._u_sys())
                 c1 = self._cdot(control, s.du[0].array_r)
@@ -173,7 +219,13 @@ class Newton:
                     return StepResult(False, it, lam, res, "control quantity insensitive to load")
                 dlam = (control.target - c_u - c1) / c2
                 du.axpy(dlam, s.du[1])
-                lam += dlam
+            if accel is not None and secant and not opt.line_search:
+                t0 = time.perf_counter()
+                step = accel(np.append(self._u_sys(), lam), np.append(du.array_r, dlam))
+                du.array[:] = step[:-1]
+                dlam = float(step[-1])
+                s.timers["solve"] += time.perf_counter() - t0
+            lam += dlam
             if opt.line_search and control is None and it > 0:
                 self._line_search(du, lam, rnorm, free)
             else:

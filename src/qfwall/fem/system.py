@@ -52,6 +52,14 @@ class System:
         Cm = ufl.as_matrix([[qstate.C[6 * i + j] for j in range(6)] for i in range(6)])
         F = ufl.inner(qstate.sig, mandel_strain(v)) * qstate.dx
         J = ufl.inner(ufl.dot(Cm, mandel_strain(du)), mandel_strain(v)) * qstate.dx
+        # secant matrix (1 - D + theta D) C: isotropic, two scalar quadrature coefficients
+        # instead of the 36 of C (the generated kernel is ~10x cheaper; same matrix)
+        self._lam_q = dolfinx.fem.Function(qstate.Q1, name="lam_secant_q")
+        self._mu_q = dolfinx.fem.Function(qstate.Q1, name="mu_secant_q")
+        e_du, e_v = mandel_strain(du), mandel_strain(v)
+        tr_du, tr_v = e_du[0] + e_du[1] + e_du[2], e_v[0] + e_v[1] + e_v[2]
+        J_sec = (self._lam_q * tr_du * tr_v
+                 + 2.0 * self._mu_q * ufl.inner(e_du, e_v)) * qstate.dx
         self.fields: list[dolfinx.fem.Function] = [u]
         self.coupling_fields: list[list[int]] = []
         for c in self.couplings:
@@ -63,21 +71,27 @@ class System:
             self.coupling_fields.append(idx)
         self.spaces = [f.function_space for f in self.fields]
         self.block = len(self.fields) > 1
+        self.a_secant = None
         if self.block:
             Ls, diag = [dolfinx.fem.form(F)], [dolfinx.fem.form(J)]
+            diag_sec = [dolfinx.fem.form(J_sec)]
             for W in self.spaces[1:]:
                 s, t = ufl.TestFunction(W), ufl.TrialFunction(W)
                 dxw = ufl.Measure("dx", domain=W.mesh)
                 zero = dolfinx.fem.Constant(W.mesh, 0.0)
                 Ls.append(dolfinx.fem.form(zero * _sum(s) * dxw))
                 diag.append(dolfinx.fem.form(zero * ufl.inner(t, s) * dxw))
+                diag_sec.append(diag[-1])
             n = len(self.fields)
             self.a = [[diag[i] if i == j else None for j in range(n)] for i in range(n)]
+            self.a_secant = [[diag_sec[i] if i == j else None for j in range(n)]
+                             for i in range(n)]
             self.L = Ls
             self.A = fpetsc.create_matrix_block(self.a)
             self.b = fpetsc.create_vector_block(self.L)
         else:
             self.a = dolfinx.fem.form(J)
+            self.a_secant = dolfinx.fem.form(J_sec)
             self.L = dolfinx.fem.form(F)
             self.A = fpetsc.create_matrix(self.a)
             self.b = fpetsc.create_vector(self.L)
@@ -175,18 +189,36 @@ class System:
         return b
 
     def jacobian(self) -> PETSc.Mat:
+        """The Newton matrix of the trial state: the secant form when ``q.tangent`` is
+        "secant" (same matrix as the 36-component form with the secant ``C``), else the
+        consistent one; couplings add their blocks. Assembled into the same matrix (same
+        nonzero pattern: the factorisation's symbolic phase is reused)."""
         t0 = time.perf_counter()
         A = self.A
         A.zeroEntries()
+        a = self.a
+        if self.q.tangent == "secant":
+            self._fill_secant()
+            a = self.a_secant
         if self.block:
-            fpetsc.assemble_matrix_block(A, self.a, bcs=[])
+            fpetsc.assemble_matrix_block(A, a, bcs=[])
         else:
-            fpetsc.assemble_matrix(A, self.a)
+            fpetsc.assemble_matrix(A, a)
         for c in self.couplings:
             c.assemble([self.fields[k] for k in c.field_indices], self.layout, A, None)
         A.assemble()
         self.timers["assembly"] += time.perf_counter() - t0
         return A
+
+    def _fill_secant(self) -> None:
+        """Secant Lame coefficients of the trial state into the secant form's functions."""
+        from qfwall.fem.secant import secant_lame_of_trial
+
+        q = self.q
+        lam, mu = np.empty(q.n), np.empty(q.n)
+        secant_lame_of_trial(q.trial, q.props, q.elastic, lam, mu)
+        self._lam_q.x.array[q.qdofs] = lam
+        self._mu_q.x.array[q.qdofs] = mu
 
     # --- Dirichlet elimination -------------------------------------------------------------
     def bc_increment(self, lam: float, dlam_ref: bool = False) -> PETSc.Vec:

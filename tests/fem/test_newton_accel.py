@@ -1,0 +1,186 @@
+"""Cheaper secant iterations: Anderson acceleration, stale factors, LDL^T, the scalar secant
+form, MUMPS options. Every variant must reach the equilibria of the plain secant (or
+consistent) Newton: the residual is the same, only the iteration differs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import bar_case
+from mpi4py import MPI
+
+from qfwall.cases.run import build_driver
+from qfwall.fem.secant import Anderson
+
+FAST = ["output.png=false", "output.fields=false"]
+
+
+def _force_bar(sets: list[str]) -> dict:
+    """bar_tension pulled by a traction of 1 MPa per unit load factor on xmax (no prescribed
+    end displacement), indirect control of the end displacement ``u_end`` by default."""
+
+    def edit(data):
+        data["dirichlet"].pop(3)
+        data["tractions"] = [{"boundary": "xmax", "traction": [1e6, 0.0, 0.0]}]
+
+    return bar_case(FAST + ["loading.reaction_boundary=xmin", "loading.min_increment=1e-12",
+                            "solver.tangent=secant", "solver.secant_max_iterations=400",
+                            "solver.rtol=1e-9", "loading.grow=1.0", *sets], edit=edit)
+
+
+def _run(case: dict, **newton):
+    """Run a case with NewtonOptions fields set directly (keys the case schema may lack)."""
+    d = build_driver(case, None)
+    for k, v in newton.items():
+        assert hasattr(d.newton.opt, k), k
+        setattr(d.newton.opt, k, v)
+    d.run()
+    return d
+
+
+def _iterations(d) -> int:
+    return sum(r["newton_iterations"] for r in d.rows)
+
+
+INDIRECT = ["loading.control=indirect", "loading.monitor=u_end", "loading.history=[0.0, 2.4e-5]",
+            "loading.increment=4e-6", "loading.max_increment=4e-6"]
+
+
+@pytest.fixture(scope="module")
+def plain_indirect():
+    """Plain secant fixed point (factorised every iteration) through the peak, indirect."""
+    return _run(_force_bar(INDIRECT))
+
+
+@pytest.mark.parametrize("refactor", [1, 6])
+def test_anderson_indirect_same_equilibria_fewer_iterations(plain_indirect, refactor):
+    """Force-loaded bar under indirect control of u_end through the peak into softening:
+    Anderson(5) (and Anderson with factors kept for 6 iterations) visits the same control
+    values and reaches the same load factors to the tolerance, in fewer iterations and
+    (refactor = 6) far fewer factorisations."""
+    d = _run(_force_bar(INDIRECT + [f"solver.secant_refactor={refactor}"]),
+             acceleration="anderson")
+    ref = plain_indirect
+    c0 = np.array([r["control"] for r in ref.rows])
+    c1 = np.array([r["control"] for r in d.rows])
+    l0 = np.array([r["load_factor"] for r in ref.rows])
+    l1 = np.array([r["load_factor"] for r in d.rows])
+    assert c1.size == c0.size and d.cuts_total == ref.cuts_total
+    np.testing.assert_allclose(c1, c0, rtol=0, atol=1e-15)
+    k = int(np.argmax(l0))
+    assert 0 < k < l0.size - 3  # through the peak
+    np.testing.assert_allclose(l1, l0, rtol=0, atol=1e-6 * l0.max())
+    assert ref.rows[-1]["w_D_total"] > 0.0
+    assert _iterations(d) < 0.7 * _iterations(ref)
+    if refactor > 1:
+        assert d.newton.solver.counts["setups"] < 0.35 * ref.newton.solver.counts["setups"]
+
+
+def test_anderson_displacement_control_through_the_peak():
+    """Displacement-controlled bar through the peak into softening, where the plain secant
+    fixed point is slowest (rate 1 - K_t/K_s -> 1 at the peak): the accelerated secant with
+    stale LDL^T factors reaches the same equilibria as the consistent Newton and the plain
+    secant (common load levels, within 1e-6 of the peak) in less than half the
+    iterations of the plain secant (0.75 with the default fall-back to plain iterations
+    after ``anderson_patience`` iterations without progress), and factorises the matrix
+    at less than half of the iterations."""
+    sets = FAST + ["loading.history=[0.0, 0.12]", "loading.increment=0.01",
+                   "loading.max_increment=0.01", "solver.rtol=1e-9", "loading.grow=1.0",
+                   "loading.max_damage_increment=0.0"]
+    secant = ["solver.tangent=secant", "solver.secant_max_iterations=200"]
+    ref = _run(bar_case(sets))
+    plain = _run(bar_case(sets + secant))
+    acc = _run(bar_case(sets + secant + ["solver.secant_refactor=8"]), acceleration="anderson")
+    # never falling back to the plain secant within a step (anderson_patience = 0)
+    eager = _run(bar_case(sets + secant + ["solver.secant_refactor=8"]),
+                 acceleration="anderson", anderson_patience=0)
+    curve = [{round(r["load_factor"], 12): r["reaction"] for r in d.rows}
+             for d in (ref, plain, acc, eager)]
+    peak = max(curve[0].values())
+    common = sorted(set.intersection(*(set(c) for c in curve)))
+    assert len(common) >= 10 and curve[0][common[-1]] < 0.75 * peak  # well past the peak
+    for c in curve[1:]:
+        for lam in common:
+            assert c[lam] == pytest.approx(curve[0][lam], abs=1e-6 * peak)
+    assert _iterations(eager) < 0.5 * _iterations(plain)
+    assert _iterations(acc) < 0.75 * _iterations(plain)
+    for d in (acc, eager):
+        assert d.newton.solver.counts["setups"] < 0.5 * _iterations(d)
+
+
+def test_secant_form_equals_the_36_component_form():
+    """The scalar-coefficient secant form (two Lame fields) assembles the same matrix as the
+    general form with the secant C of every point (damaged state, elastic region too)."""
+    case = bar_case(FAST + ["loading.history=[0.0, 0.1]", "solver.tangent=auto"],
+                    extra={"mesh": {"regions": {"cap": {"box": [0.0, 0.0, 0.0, 0.02, 0.04,
+                                                                0.04]}}},
+                           "materials": {"cap": {"regions": ["cap"], "elastic": True,
+                                                 "E": 40e9, "nu": 0.25}}})
+    d = build_driver(case, None)
+    d.run()
+    s = d.p.system
+    assert s.q.state[:, 0].max() > 0.5 and s.q.idx_el.size > 0
+    s.q.tangent = "secant"
+    s.q.update()
+    A1 = s.jacobian().copy()
+    a_sec, s.a_secant = s.a_secant, s.a  # the general form, fed with the secant C
+    A2 = s.jacobian().copy()
+    s.a_secant = a_sec
+    s.q.tangent = "consistent"
+    A1.axpy(-1.0, A2)
+    assert A1.norm() <= 1e-13 * A2.norm()
+
+
+def test_cholesky_and_blr_give_the_same_solve():
+    """LDL^T of the secant matrix and block low-rank LU inside GMRES reach the same
+    equilibria as the plain LU (exact solves to roundoff / the Krylov tolerance)."""
+    from qfwall.fem.linsolve import LinearSolver
+
+    sets = FAST + ["loading.history=[0.0, 0.06]", "loading.increment=0.01",
+                   "loading.max_increment=0.01", "solver.rtol=1e-9", "loading.grow=1.0",
+                   "solver.tangent=secant", "solver.secant_max_iterations=400"]
+    lu = _run(bar_case(sets), secant_cholesky=False)
+    chol = _run(bar_case(sets), secant_cholesky=True)
+    d = build_driver(bar_case(sets), None)
+    d.newton.solver = LinearSolver(MPI.COMM_WORLD, "mumps", 1e-12, prefix="blr_",
+                                   mumps_ordering="metis", mumps_blr=1e-6)
+    d.run()
+    R0 = np.array([r["reaction"] for r in lu.rows])
+    for other in (chol, d):
+        np.testing.assert_allclose([r["reaction"] for r in other.rows], R0, rtol=0,
+                                   atol=1e-7 * np.abs(R0).max())
+    assert d.newton.solver.ksp.getType() == "gmres" and d.newton.solver.iterations >= 1
+    assert chol.newton.solver.ksp.getPC().getType() == "cholesky"
+
+
+def test_anderson_on_a_linear_fixed_point_is_gmres():
+    """x = M x + b with a fixed contraction M (n = 6): Anderson with depth >= n reaches the
+    fixed point in at most n + 1 steps (exact arithmetic: Krylov space of dimension n), the
+    plain iteration is still far away."""
+    rng = np.random.default_rng(3)
+    n = 6
+    Q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    M = Q @ np.diag(np.linspace(0.5, 0.95, n)) @ Q.T
+    b = rng.normal(size=n)
+    x_star = np.linalg.solve(np.eye(n) - M, b)
+    aa = Anderson(n, MPI.COMM_SELF, np.ones(n + 1, dtype=bool))
+    x, y = np.zeros(n + 1), np.zeros(n + 1)
+    for _ in range(n + 2):
+        f = np.append(M @ x[:n] + b - x[:n], 0.0)
+        x = x + aa(x, f)
+        y[:n] = M @ y[:n] + b
+    assert np.linalg.norm(x[:n] - x_star) < 1e-8 * np.linalg.norm(x_star)
+    assert np.linalg.norm(y[:n] - x_star) > 0.1 * np.linalg.norm(x_star)
+
+
+def test_bad_options_name_the_key():
+    from qfwall.fem.linsolve import LinearSolver
+
+    with pytest.raises(ValueError, match="solver.acceleration = 'broyden'"):
+        _run(bar_case(FAST + ["loading.max_steps=1"]), acceleration="broyden")
+    with pytest.raises(ValueError, match="solver.mumps_ordering = 'nested'"):
+        LinearSolver(MPI.COMM_WORLD, mumps_ordering="nested")
+    with pytest.raises(ValueError, match="solver.mumps_blr = 2.0"):
+        LinearSolver(MPI.COMM_WORLD, mumps_blr=2.0)
+    with pytest.raises(ValueError, match="solver.anderson_depth = 0"):
+        Anderson(0, MPI.COMM_WORLD, np.ones(3, dtype=bool))
