@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -33,31 +34,47 @@ def main() -> None:
     ap.add_argument("--campaign-lp", type=float, default=0.002)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--skip-single", action="store_true")
+    ap.add_argument("--folder", default=None, help="keep the campaign's realizations here")
     ap.add_argument("--elastic-seeds", type=int, default=0,
                     help="also print E, nu of the intact lattice averaged over this many seeds")
     a = ap.parse_args()
     run_test(tension(0.02, 1e-4, 1e-5), 0)  # compile the Numba kernels (cached)
     if a.elastic_seeds:
-        for axis in ("y", "x"):
-            r = [elastic_properties({"specimen": {"l_p": a.lp}, "test": {"axis": axis}}, s)
-                 for s in range(a.elastic_seeds)]
+        # the test's glued platens (k_p = 1) along y and x; sliding platens (k_p = 0: uniform
+        # stress, the material's nu); less random centres (a = 0.5, 0: regular grid)
+        for label, extra in (("k_p=1, axis y", {}), ("k_p=1, axis x", {"test": {"axis": "x"}}),
+                             ("k_p=0, axis y", {"test": {"k_p": 0.0}}),
+                             ("k_p=0, a=0.5", {"test": {"k_p": 0.0},
+                                               "specimen": {"randomness": 0.5}}),
+                             ("k_p=0, a=0", {"test": {"k_p": 0.0},
+                                             "specimen": {"randomness": 0.0}})):
+            r = []
+            for s in range(a.elastic_seeds):
+                spec = {"specimen": {"l_p": a.lp, **extra.get("specimen", {})},
+                        "test": extra.get("test", {})}
+                r.append(elastic_properties(spec, s))
             E = [x["E"] for x in r]
             nu = [x["nu"] for x in r]
             En = [x["E_nominal"] for x in r]
-            print(f"elastic, axis {axis}, {a.elastic_seeds} seeds: E = {np.mean(E) / 1e9:.2f} "
-                  f"GPa (sd {np.std(E) / 1e9:.2f}), nu = {np.mean(nu):.3f} (sd {np.std(nu):.3f}),"
-                  f" E_nominal = {np.mean(En) / 1e9:.2f} GPa; thesis: 37 GPa, 0.21")
+            print(f"elastic, {label}, {a.elastic_seeds} seeds: E = {np.mean(E) / 1e9:.2f} GPa "
+                  f"(sd {np.std(E) / 1e9:.2f}), nu = {np.mean(nu):.3f} (sd {np.std(nu):.3f}), "
+                  f"E_nominal = {np.mean(En) / 1e9:.2f} GPa; thesis: 37 GPa, 0.21", flush=True)
     if not a.skip_single:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r = run_test(tension(a.lp, a.eps, a.increment), 0)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         sc = r.scalars
-        print(f"single tension: {sc['n_particles']} particles, {sc['n_beams']} beams, "
-              f"{len(r.curves['step']) - 1} steps to eps = {a.eps:g}: {wall:.1f} s wall "
-              f"(goal <= 20 s)")
+        print(f"single tension (l_p = {a.lp}): {sc['n_particles']} particles, "
+              f"{sc['n_beams']} beams, "
+              f"{len(r.curves['step']) - 1} steps to eps = {a.eps:g}: {wall:.1f} s wall, "
+              f"{cpu:.1f} s CPU (goal <= 20 s); load average {os.getloadavg()[0]:.1f}")
         print("  timers: " + ", ".join(f"{k} {v:.1f} s" for k, v in r.timers.items()))
         print(f"  broken beams {sc['n_broken']}, max contacts {r.curves['n_contacts'].max()}, "
-              f"not converged steps {sc['not_converged']}")
+              f"not converged equilibria {sc['not_converged']}")
+        print(f"  event-driven removals {sc['n_events']}, increments with contacts "
+              f"{sc['n_nonlinear_steps']}, predictor-corrector iterations {sc['iterations']}, "
+              f"GMRES iterations {sc['gmres_iterations']}, factorizations "
+              f"{sc['factorizations']}")
         print(f"  E = {sc['E'] / 1e9:.2f} GPa, nu = {sc['nu']:.3f} (thesis 37 GPa, 0.21), "
               f"E_nominal = {sc['E_nominal'] / 1e9:.2f} GPa")
         print(f"  peak {sc['peak'] / 1e6:.3f} MPa at eps {sc['x_at_peak']:.3g}, "
@@ -66,11 +83,12 @@ def main() -> None:
     if a.campaign > 0:
         t0 = time.perf_counter()
         c = run_campaign(tension(a.campaign_lp, a.eps, a.increment), a.campaign, 100,
-                         a.workers, None, "process", log=lambda s: print("  " + s))
+                         a.workers, a.folder, "process", log=lambda s: print("  " + s))
         wall = time.perf_counter() - t0
-        print(f"campaign: {a.campaign} realizations on {a.workers} workers: {wall:.1f} s wall; "
+        print(f"campaign (l_p = {a.campaign_lp}, {c.mean['n_particles']:.0f} particles): "
+              f"{a.campaign} realizations on {a.workers} workers: {wall:.1f} s wall; "
               f"extrapolated 200 realizations: {200 * wall / a.campaign / 60:.1f} min "
-              f"(goal <= 60 min)")
+              f"(goal <= 60 min); load average {os.getloadavg()[0]:.1f}")
         for k in ("E", "nu", "E_E0", "E_F0", "peak"):
             print(f"  {k}: mean {c.mean[k]:.4g}, cv {c.cv[k]:.3g}")
 

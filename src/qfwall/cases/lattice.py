@@ -134,17 +134,19 @@ def _figures(out: Path, spec: TestSpec, c, runs: list, first: dict | None) -> No
     fig.savefig(out / "energies.png", dpi=120)
     plt.close(fig)
 
-    fig, ax1 = plt.subplots(figsize=(7, 4))
+    # closure through the cycles: load path, closed-crack proportion and E_mu per step
     steps = c.curves_mean["step"]
-    ax1.plot(steps, c.curves_mean["closed_ratio"], color="C3", label="closed-crack proportion")
+    fig, (ax0, ax1) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True,
+                                   gridspec_kw={"height_ratios": [1, 2]})
+    ax0.plot(steps, x, color="0.3", lw=0.9)
+    ax0.set_ylabel(xk)
+    ax0.set_title("load path, closed-crack proportion and friction energy")
+    ax1.plot(steps, c.curves_mean["closed_ratio"], color="C3")
     ax1.set_xlabel("load step")
     ax1.set_ylabel("closed-crack proportion", color="C3")
     ax2 = ax1.twinx()
-    ax2.plot(steps, c.curves_mean["E_mu"], color="C2", label="E_mu")
+    ax2.plot(steps, c.curves_mean["E_mu"], color="C2")
     ax2.set_ylabel("E_mu (J)", color="C2")
-    ax3 = ax1.twinx()
-    ax3.plot(steps, x, color="0.5", lw=0.8, ls=":")
-    ax3.set_yticks([])
     fig.tight_layout()
     fig.savefig(out / "closure.png", dpi=120)
     plt.close(fig)

@@ -9,11 +9,11 @@ Rooms
   thresholds and the criterion ``P = eps/eps_cr + |dtheta|/theta_cr`` (eq. 2.24, 2.26);
 * :mod:`~qfwall.lattice.contact` - broad phase (grid of 2 l_p), convex polygon intersection,
   normal/friction forces (eq. 2.2-2.7) and the contact predictor (eq. 2.15-2.19), in Numba;
-* :mod:`~qfwall.lattice.linsolve` - one sparse LU plus Woodbury updates for removed beams
-  and contacts;
-* :mod:`~qfwall.lattice.solver` - implicit predictor-corrector with relaxation (eq. 2.20),
-  saw-tooth removal, independent groups, energies E_tot, E_F (eq. 3.1), E_mu (eq. 3.2),
-  E_E;
+* :mod:`~qfwall.lattice.linsolve` - one sparse LU plus Woodbury updates for removed beams;
+  GMRES preconditioned by a frozen LU of lattice + contacts;
+* :mod:`~qfwall.lattice.solver` - event-driven saw-tooth while no contact is active,
+  implicit predictor-corrector with relaxation (eq. 2.20) otherwise, independent groups,
+  energies E_tot, E_F (eq. 3.1), E_mu (eq. 3.2), E_E;
 * :mod:`~qfwall.lattice.virtual` - the virtual tests (tension/compression with k_p, cyclic
   with the rotation of eq. 3.4, simple shear, biaxial, three-point bending);
 * :mod:`~qfwall.lattice.run` / :mod:`~qfwall.lattice.campaign` - one realization, campaigns.

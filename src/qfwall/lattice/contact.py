@@ -1,6 +1,7 @@
 """Frictional contact between unbonded particles (thesis §2.3.2.2, eq. 2.2–2.7, 2.16–2.19).
 
-Broad phase: a grid of cell ``2 l_p`` over the current centres, bounding-circle test.
+Broad phase: a grid of cell ``2 l_p`` over the centres, bounding-circle test (used by the
+Verlet candidate list of :mod:`qfwall.lattice.detect`).
 Narrow phase: intersection of the two convex particle polygons. The spec names the
 O(n+m) algorithm of O'Rourke et al. (1982); here the Sutherland–Hodgman clip of one convex
 polygon by the other is used instead (O(n m), n, m ~ 6): for such small polygons it is
@@ -294,14 +295,16 @@ def contact_forces(X, u, du, ci, cj, S, Lc, nrm, C, lc, ut0, dus0, E, mu, ndof):
 
 
 @numba.njit(cache=True)
-def contact_jacobians(X, u, du, verts, nverts, ci, cj, lc, ut0, dus0, E, mu, h, h_theta):
+def contact_jacobians(X, u, du, verts, nverts, ci, cj, lc, ut0, dus0, E, mu, h, h_theta,
+                      area_tol=0.0):
     """Consistent linearisation ``-d f_c / d u`` of each contact on its 6 dofs (k, 6, 6).
 
     Central differences of the whole contact law of eq. 2.2-2.7 (intersection polygon,
     normal, application point, stick/slip return) around ``u``, steps ``h`` (m) on the
-    translations and ``h_theta`` on the rotations. The polygon intersection has no convenient
-    closed-form derivative; 12 evaluations of a 6-gon clip per contact cost ~microseconds.
-    Not symmetric in general (slip, rotating normal).
+    translations and ``h_theta`` on the rotations; areas are counted beyond ``area_tol``
+    (the effective area of :class:`qfwall.lattice.detect.ContactDetector`). The polygon
+    intersection has no convenient closed-form derivative; 12 evaluations of a 6-gon clip
+    per contact cost microseconds. Not symmetric in general (slip, rotating normal).
     """
     m = len(ci)
     out = np.zeros((m, 6, 6))
@@ -323,6 +326,7 @@ def contact_jacobians(X, u, du, verts, nverts, ci, cj, lc, ut0, dus0, E, mu, h, 
                 up[p, c] = u[p, c] + sgn * hc
                 dup[p, c] = du[p, c] + sgn * hc
                 S, L, nx_, ny_, cx, cy = _geometry(X, up, verts, nverts, i, j, P, Q, R)
+                S -= area_tol
                 f6 = fp if sgn > 0 else fm
                 if S > 0.0:
                     _pair_force(X, up, dup, i, j, S, L, nx_, ny_, cx, cy, lc[q], ut0[q],
@@ -421,71 +425,3 @@ class ContactSet:
         rows = np.repeat(dofs, 6, axis=1).ravel()
         cols = np.tile(dofs, (1, 6)).ravel()
         return sp.csr_matrix((ke.ravel(), (rows, cols)), shape=(ndof, ndof))
-
-
-class ContactDetector:
-    """Contacts between particles not linked by an intact beam (broad + narrow phase).
-
-    Broad phase (a Verlet neighbour list, written here because scipy/shapely have no
-    incremental one): the candidate pairs are built once from the bounding circles on the
-    grid of cell ``2 l_p`` (:func:`broad_phase`, radii grown by the skin ``s``), kept only if
-    their placed polygons are closer than ``s`` (shapely). Each pair keeps the index of its
-    beam (-1: none). The list stays valid while every polygon vertex has moved less than
-    ``s/2`` since it was built (translation + |rotation| x bounding radius): two polygons
-    farther apart than ``s`` then cannot overlap. At each detection only the candidates that
-    are unbonded (no beam, or a broken / zero-stiffness one) and active go to the narrow
-    phase: before any beam breaks that is a few pairs, not every particle.
-    """
-
-    def __init__(self, lattice, area_tol_rel: float = 1e-10, skin_rel: float = 0.25):
-        self.L = lattice
-        self.X = lattice.centres
-        self.verts = lattice.verts
-        self.nverts = lattice.nverts
-        self.radius = lattice.radius
-        self.D = lattice.diameter
-        self.n = lattice.n
-        self.cell = 2.0 * lattice.l_p
-        self.area_tol = area_tol_rel * lattice.l_p**2
-        self.skin = skin_rel * lattice.l_p
-        self.beam_keys = lattice.bi * self.n + lattice.bj  # sorted (mesh.generate)
-        self.u_ref = None
-        self.n_builds = 0
-
-    def _build(self, u: np.ndarray, active: np.ndarray) -> None:
-        import shapely
-
-        Xc = self.X + u[:, :2]
-        cell = max(self.cell, 2.0 * float(self.radius.max()) + self.skin)
-        pi, pj = broad_phase(Xc, self.radius + 0.5 * self.skin, active, cell)
-        polys = np.array([shapely.Polygon(p) for p in self.L.polygons(u)], dtype=object)
-        near = shapely.distance(polys[pi], polys[pj]) < self.skin
-        self.pi, self.pj = pi[near], pj[near]
-        keys = self.pi * self.n + self.pj
-        pos = np.minimum(np.searchsorted(self.beam_keys, keys), max(len(self.beam_keys) - 1, 0))
-        hit = (self.beam_keys[pos] == keys) if len(self.beam_keys) else np.zeros(len(keys), bool)
-        self.beam = np.where(hit, pos, -1)
-        self.u_ref = u.copy()
-        self.n_builds += 1
-
-    def _valid(self, u: np.ndarray, active: np.ndarray) -> bool:
-        if self.u_ref is None:
-            return False
-        d = u - self.u_ref
-        move = np.hypot(d[:, 0], d[:, 1]) + np.abs(d[:, 2]) * self.radius
-        return float(np.max(np.where(active, move, 0.0), initial=0.0)) < 0.5 * self.skin
-
-    def detect(self, u: np.ndarray, active: np.ndarray, bonded: np.ndarray) -> ContactSet:
-        """Contacts at ``u`` (n, 3); ``bonded`` (nb,) bool: beams that exclude contact."""
-        if not self._valid(u, active):
-            self._build(u, active)
-        b = self.beam
-        free = active[self.pi] & active[self.pj]
-        free &= (b < 0) | ~bonded[np.maximum(b, 0)]
-        pi, pj = self.pi[free], self.pj[free]
-        keep, S, Lc, nrm, C = narrow_phase(
-            self.X, u, self.verts, self.nverts, pi, pj, self.area_tol
-        )
-        ci, cj = pi[keep], pj[keep]
-        lc = 2.0 / (1.0 / self.D[ci] + 1.0 / self.D[cj])
-        return ContactSet(ci, cj, S, Lc, nrm, C, lc)

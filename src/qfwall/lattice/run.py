@@ -67,7 +67,7 @@ def run_test(spec: TestSpec | dict, seed: int, keep_lattice: bool = True, callba
     """
     if not isinstance(spec, TestSpec):
         spec = from_dict(spec)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     lattice = make_lattice(spec, seed)
     t_mesh = time.perf_counter() - t0
     problem = build(lattice, spec)
@@ -84,10 +84,16 @@ def run_test(spec: TestSpec | dict, seed: int, keep_lattice: bool = True, callba
         "peak": float(np.max(y)) if np.max(y) > 0 else float(np.min(y)),
         "x_at_peak": float(x[np.argmax(y)] if np.max(y) > 0 else x[np.argmin(y)]),
         "E_mu_end": float(curves["E_mu"][-1]),
+        # solver work: event-driven removals, increments solved with contacts, iterations
+        "n_events": solver.n_events, "n_nonlinear_steps": solver.n_nonlinear,
+        "iterations": int(np.sum(curves["iterations"])),
+        "gmres_iterations": solver.cls.n_iter,
+        "factorizations": solver.ls.n_factor + solver.cls.base.n_factor,
     }
     sc.update(_elastic(solver.elastic, info, spec))
     timers = dict(solver.timers, mesh=t_mesh, total=time.perf_counter() - t0)
     sc["elapsed"] = timers["total"]
+    sc["cpu"] = time.process_time() - c0
     pairs = np.column_stack((solver.contacts.ci, solver.contacts.cj))
     return Result(
         seed=int(seed), curves=curves, scalars=sc, info=info,

@@ -1,22 +1,37 @@
 """Implicit predictor–corrector with the sequentially linear ("saw-tooth") rule (§2.4).
 
-Per load step ``t`` (thesis §2.4.4, fig. 2.14):
+Each load increment ``lam_a -> lam_b`` (thesis §2.4.4, fig. 2.14) is solved one of two ways.
 
-1. prescribed dofs set to ``R @ lam_t``, applied forces ``F @ lam_t``;
-2. equilibrium by the predictor–corrector (§2.4.2): the secant matrix is the lattice matrix
-   plus the linearised stiffness of every active contact (eq. 2.15–2.19), rebuilt at each
-   iteration; the update is relaxed, ``u += h du``, with ``h`` halved whenever the relative
-   residual grows by more than ``relax_tol`` (eq. 2.20: a *decrease* is progress, only the
-   growth of the residual signals the open/close oscillation). Addition to eq. 2.20: after
-   ``relax_recover`` successive decreases ``h`` doubles again (up to 1) - without it a
-   single oscillation left h at 1/64 for the rest of the equilibrium (measured: 80
-   iterations per step on average in a 2500-particle tension test); converged when
-   ``|r_free| / |f_ext| < tol`` (1e-7);
-3. saw-tooth (§2.4.1): if some breakable beam has ``P > 1``, remove the one with the largest
-   ``P``, remove the independent groups it creates (§2.4.3: connected components of the
-   beam graph without boundary conditions on >= 3 dofs including an x and a y
-   displacement), and go back to 2 at the same load;
-4. commit the contact history and the energies.
+A. No active contact (``solver.event_driven``, default): the lattice is linear between
+   removals, ``u(lam) = U lam`` with ``U`` the response to unit load channels (one solve per
+   channel after each removal). Along the increment every beam's ``P`` is piecewise linear,
+   so the load at which the next beam reaches ``P = 1`` is known in closed form
+   (:func:`qfwall.lattice.beams.first_crossing`): the state jumps there, the beam is removed,
+   the cascade at that load follows the saw-tooth rule (largest ``P > 1`` first, re-solve,
+   repeat), and the path goes on. The curve and the crack pattern are then exactly
+   independent of the increment. Contacts are looked for after each cascade and at
+   ``lam_b``; the first contact hands the increment over to B.
+B. With contacts: prescribed dofs set to ``R lam_b`` and the previous increment repeated as
+   the initial guess; equilibrium by the predictor–corrector (§2.4.2): the matrix is the
+   lattice matrix plus the linearised stiffness of every active contact (eq. 2.15–2.19),
+   rebuilt at each iteration - by default the consistent linearisation of the contact law
+   (``solver.predictor = "consistent"``, central differences, :func:`contact_jacobians`),
+   or the springs of eq. 2.16–2.18 (``"secant"``). The secant springs miss the normal
+   rotation of corner overlaps and the ``mu dF_n`` coupling of slipping contacts: the
+   iteration then only converged linearly (rate ~0.8 measured at 400 particles, 9121
+   iterations and 22 unconverged equilibria for 100 steps, against 567 and 0 with the
+   consistent matrix). The update is relaxed, ``u += h du``, with ``h`` halved whenever
+   the relative residual grows by more than ``relax_tol`` (eq. 2.20); after
+   ``relax_recover`` successive decreases ``h`` doubles again (up to 1); converged when
+   ``|r_free| / max(|f_ext|, |f_c|) < tol`` (1e-7; ``f_c`` the contact forces, which take
+   over as the force scale when the reactions vanish). Then the saw-tooth (§2.4.1): if
+   some breakable beam has ``P > 1``, remove the one with the largest ``P`` and
+   re-equilibrate at ``lam_b``.
+
+After each removal the independent groups (§2.4.3: connected components of the beam graph
+without boundary conditions on >= 3 dofs including an x and a y displacement) are removed;
+the component search is skipped when the ends of the removed beam keep a common bonded
+neighbour (the beam was no bridge). Finally the contact history and energies are committed.
 
 Energies (eq. 3.1, 3.2, 5.1): ``E_tot`` trapezoid of external forces (reactions at the
 prescribed dofs, applied forces elsewhere) times displacement increments between
@@ -24,8 +39,9 @@ consecutive equilibrium states; ``E_F`` by Rinaldi & Lai (eq. 3.1) between the s
 ``E_mu`` = sum over contacts of ½(F_t^{n+1} + F_t^n) Δδu_s (eq. 3.2);
 ``E_E = E_tot - E_F - E_mu``.
 
-Linear solves: :class:`qfwall.lattice.linsolve.LowRankSolver` (one ``splu`` of the
-free-dof block, beam removals and contacts as low-rank Woodbury updates).
+Linear solves (:mod:`qfwall.lattice.linsolve`): ``LowRankSolver`` (one LU of the lattice
+matrix, beam removals as rank-3 Woodbury updates) without contact; ``ContactSolver``
+(GMRES preconditioned by a frozen LU of lattice + contacts) with contacts.
 """
 
 from __future__ import annotations
@@ -37,13 +53,10 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from qfwall.lattice.beams import BeamNetwork, criterion, first_crossing
-from qfwall.lattice.contact import (
-    ContactDetector,
-    ContactSet,
-    contact_forces,
-    contact_jacobians,
-)
+from qfwall.lattice.beams import BeamNetwork, criterion
+from qfwall.lattice.contact import ContactSet, contact_forces, contact_jacobians
+from qfwall.lattice.detect import ContactDetector
+from qfwall.lattice.events import EventDriven
 from qfwall.lattice.linsolve import ContactSolver, LowRankSolver
 from qfwall.lattice.mesh import Lattice
 
@@ -97,7 +110,7 @@ def _lookup(sorted_keys: np.ndarray, keys: np.ndarray, *values: np.ndarray):
     return tuple(np.where(old, v[pos], 0.0) for v in values)
 
 
-class Solver:
+class Solver(EventDriven):
     """State and algorithm of one realization (see module docstring)."""
 
     def __init__(self, lattice: Lattice, material, problem: Problem, seed, options=None):
@@ -183,6 +196,7 @@ class Solver:
     def _forces(self, u: np.ndarray, u_commit: np.ndarray):
         """Internal forces (beams + contacts) and the contact trial state at ``u``."""
         f = self._K @ u
+        self._fc_norm = 0.0
         if not self.opt.contact:
             return f, None
         t0 = time.perf_counter()
@@ -200,7 +214,9 @@ class Solver:
             h = 1e-8 * self.L.l_p
             cs.ke = contact_jacobians(self.L.centres, u.reshape(-1, 3), du, self.L.verts,
                                       self.L.nverts, cs.ci, cs.cj, cs.lc, ut0, dus0,
-                                      self.mat.E_bar, self.mat.mu, h, h / self.L.l_p)
+                                      self.mat.E_bar, self.mat.mu, h, h / self.L.l_p,
+                                      self.detector.area_tol)
+        self._fc_norm = float(np.linalg.norm(fc))
         self.timers["contact"] += time.perf_counter() - t0
         # fc is the force exerted ON the particles: it enters the internal forces with "-"
         return f - fc, (cs, keys, Fn, Ft, ut, dus)
@@ -216,7 +232,11 @@ class Solver:
             f_int, trial = self._forces(u, u_commit)
             r = np.where(free, F_ext - f_int, 0.0)
             f_ext = np.where(free, F_ext, f_int)
-            ref = max(np.linalg.norm(f_ext), floor)
+            # reference: the external forces (spec), or the contact forces when larger - once
+            # the specimen has separated the reactions vanish while wedged particles keep
+            # self-equilibrated contact forces, and 1e-7 of a vanishing reaction is below
+            # the float64 resolution of those forces (measured: equilibria stuck at 1e-6)
+            ref = max(np.linalg.norm(f_ext), self._fc_norm, floor)
             res = np.linalg.norm(r) / ref
             if self.debug:
                 nc = len(trial[0]) if trial is not None else 0
@@ -371,75 +391,6 @@ class Solver:
         self.remove_beam(b)
         # released groups: their external force no longer acts
         self._f_prev = np.where(np.repeat(self.active, 3), self._f_prev, 0.0)
-
-    def _unit(self) -> np.ndarray:
-        """Displacements ``U`` (ndof, nch) of the current lattice under unit load channels:
-        without contact ``u(lam) = U lam`` (+ the frozen displacements of removed particles).
-        One solve per channel used by the path, recomputed after each removal."""
-        if self._U_version == self.version:
-            return self._U
-        t0 = time.perf_counter()
-        free = self.free()
-        idx = np.flatnonzero(free)
-        if self.ls.lu is None or self._refactor or len(idx) != len(self.ls.idx):
-            self.ls.refactor(self._K, idx)
-            self._refactor = False
-        nch = self.pb.path.shape[1]
-        U = np.zeros((self.ndof, nch))
-        U[self.fixed_index] = self.R
-        used = np.flatnonzero(np.any(self.pb.path != 0.0, axis=0))
-        rhs = self.pb.F[idx][:, used] - (self._K @ U[:, used])[idx]
-        U[np.ix_(idx, used)] = self.ls.solve(rhs)
-        self._U, self._U_version = U, self.version
-        self.timers["solve"] += time.perf_counter() - t0
-        return U
-
-    def _state(self, lam: np.ndarray) -> np.ndarray:
-        act = np.repeat(self.active, 3)
-        return np.where(act, self._unit() @ lam, self.u)
-
-    def _linear_increment(self, lam_a: np.ndarray, lam_b: np.ndarray) -> bool:
-        """Event-driven saw-tooth from ``lam_a`` to ``lam_b`` while no contact is active.
-
-        Between removals the lattice is linear: ``u = U lam``, so the load at which the next
-        beam reaches ``P = 1`` follows in closed form (:func:`first_crossing`); the state jumps
-        there, the beam is removed, the cascade at that load follows the saw-tooth rule
-        (largest ``P > 1`` first), and the path goes on. The result does not depend on the
-        load increment, which only sets where curves are recorded. Returns False (state and
-        energies committed up to the current load) as soon as a contact is detected.
-        """
-        lam = np.asarray(lam_a, float)
-        u = self.u
-        X = self.L.centres
-        while True:
-            ub = self._state(lam_b)
-            t0 = time.perf_counter()
-            s, b = first_crossing(X, u.reshape(-1, 3), ub.reshape(-1, 3), self.L.bi, self.L.bj,
-                                  self.eps_cr, self.theta_cr, self.mat.nu_criterion,
-                                  self._candidates())
-            self.timers["criterion"] += time.perf_counter() - t0
-            if b < 0:
-                self._account(ub, lam_b)
-                self.u = ub
-                return not (self.opt.contact and self._contacts_at(ub))
-            lam = lam + s * (lam_b - lam)
-            u = self._state(lam)
-            self._account(u, lam)
-            while b >= 0:  # cascade at the same load
-                self._break(b)
-                u = self._state(lam)
-                self._account(u, lam)
-                b = self._most_critical(u)
-            self.n_events += 1
-            self.u = u
-            if self.opt.contact and self._contacts_at(u):
-                return False
-
-    def _contacts_at(self, u: np.ndarray) -> bool:
-        t0 = time.perf_counter()
-        cs = self.detector.detect(u.reshape(-1, 3), self.active, self._bonded())
-        self.timers["contact"] += time.perf_counter() - t0
-        return len(cs) > 0
 
     def _nonlinear_increment(self, lam: np.ndarray):
         """Equilibrium with contacts at ``lam`` by the predictor–corrector, then the
