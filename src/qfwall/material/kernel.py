@@ -2,8 +2,11 @@
 
 One call updates ``n`` points: damage (eq. 4.53-4.61), progressive closure (eq. 4.65-4.70),
 friction on closed cracks (eq. 4.75-4.80), energies (spec §3) and the closed-form consistent
-tangent (spec §4). Pure: the committed state is read only; the caller commits ``state_new``
-when its load step converges (like MGIS's s0/s1).
+tangent (spec §4). Options beyond the spec (props ``P_CLOSURE_FLOOR``, ``P_OPEN_CAP``; see
+:class:`qfwall.material.params.MaterialParams`): the floor of the closure reference and the
+mirrored friction cone on open cracks (eq. 4.75-4.80 extended), both for a sigma(eps)
+continuous at tr sigma_f = 0. Pure: the committed state is read only; the caller commits
+``state_new`` when its load step converges (like MGIS's s0/s1).
 
 Mandel notation ``[xx, yy, zz, sqrt2 yz, sqrt2 xz, sqrt2 xy]`` everywhere, so ``a:b = a.b``
 and ``tangent[p, i, j] = dsig_i / deps_j`` is the Mandel matrix of the 4th-order tangent.
@@ -27,7 +30,8 @@ from qfwall.material.spectral import (
     square,
 )
 
-#: floor of the closure reference r = max(I_max, R_FLOOR * eps0) (spec §2)
+#: spec floor of the closure reference r = max(I_max, R_FLOOR * eps0) (spec §2); used where
+#: the props column P_CLOSURE_FLOOR is 0 (zero-initialised props arrays)
 R_FLOOR = 1e-3
 #: smallest theta used to divide in the sliding strain (eq. 4.80); theta > 0 in exact arithmetic
 THETA_TINY = 1e-300
@@ -54,10 +58,19 @@ def sigmoid(z: float) -> float:
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def closure_theta(tr_eps_f: float, I_max: float, eps0: float, alpha0: float) -> float:
-    """Closure function ``theta = 1 - 1/(1 + exp(-alpha0 tr eps_f / r))`` (eq. 4.70), stable."""
-    r = max(I_max, R_FLOOR * eps0)
+def closure_theta(tr_eps_f: float, I_max: float, eps0: float, alpha0: float,
+                  floor: float = R_FLOOR) -> float:
+    """Closure function ``theta = 1 - 1/(1 + exp(-alpha0 tr eps_f / r))`` (eq. 4.70), stable,
+    ``r = max(I_max, floor * eps0)``."""
+    r = max(I_max, floor * eps0)
     return sigmoid(-alpha0 * tr_eps_f / r)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def closure_floor_of(props, p) -> float:
+    """The r floor (units of eps0) of point ``p``: props column, 0 meaning the spec's R_FLOOR."""
+    f = props[p, L.P_CLOSURE_FLOOR]
+    return f if f > 0.0 else R_FLOOR
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
@@ -68,7 +81,8 @@ def theta_of_state(state, props, out):
             out[p] = 0.0
         else:
             tr = state[p, _EF] + state[p, _EF + 1] + state[p, _EF + 2]
-            out[p] = closure_theta(tr, state[p, _IMAX], props[p, L.P_EPS0], props[p, L.P_ALPHA0])
+            out[p] = closure_theta(tr, state[p, _IMAX], props[p, L.P_EPS0], props[p, L.P_ALPHA0],
+                                   closure_floor_of(props, p))
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
@@ -101,6 +115,8 @@ def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, e
     form = int(pr[p, L.P_FORMULATION])
     closure = pr[p, L.P_CLOSURE] != 0.0
     friction = pr[p, L.P_FRICTION] != 0.0
+    open_cap = pr[p, L.P_OPEN_CAP] != 0.0
+    r_floor = closure_floor_of(pr, p) * eps0
     lam = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
     G2 = E / (1.0 + nu)
     Kb = E / (3.0 * (1.0 - 2.0 * nu))
@@ -205,7 +221,7 @@ def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, e
         for a in range(6):
             sf[a] = sn[p, _SF + a]
     elif closure:
-        r = max(I_max, R_FLOOR * eps0)
+        r = max(I_max, r_floor)
         theta = sigmoid(-alpha0 * x / r)
         # d theta / d eps: zero when r = x (new maximum, ratio fixed at 1)
         if r != x:
@@ -221,7 +237,10 @@ def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, e
             sf[a] = sn[p, _SF + a] + theta * dCef[a]
         ptr = sf[0] + sf[1] + sf[2]
         cr = 1.0
-        if friction and ptr < 0.0:
+        # Cone q <= mu0 |ptr|: closed cracks (ptr < 0, spec); open ones only with open_cap
+        # (mirrored cone, beyond the spec: q -> 0 from both sides, sigma continuous at ptr = 0)
+        sgn = 1.0 if ptr >= 0.0 else -1.0
+        if friction and (ptr < 0.0 or open_cap):
             ps3 = ptr / 3.0
             for a in range(6):
                 tmp[a] = sf[a]
@@ -231,9 +250,9 @@ def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, e
             for a in range(6):
                 ns2 += tmp[a] * tmp[a]
             q = math.sqrt(0.5 * ns2)
-            if q > -mu0 * ptr:  # outside the Drucker-Prager cone: deviatoric radial return
+            if q > sgn * mu0 * ptr:  # outside the Drucker-Prager cone: deviatoric radial return
                 slid = True
-                cr = -mu0 * ptr / q
+                cr = sgn * mu0 * ptr / q
                 th_div = max(theta, THETA_TINY)
                 for a in range(6):
                     s_new = cr * tmp[a]
@@ -244,7 +263,8 @@ def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, e
                     sf[a] += ps3
                 # dp = 1.T = theta D (3 lam + 2G) 1 + theta tr(sig~) dD + tr(dCef) dth
                 # dq = s.T / (2q) = (theta D 2G s + theta (s.sig~) dD + (s.dCef) dth) / (2q)
-                # dc = -mu0 dp / q + mu0 ptr dq / q^2 ; g = (1 - cr)/3 dp  (dk holds dc)
+                # dc = mu0 (sgn dp / q - |ptr| dq / q^2) (d|ptr| = sgn dp); g = (1 - cr)/3 dp
+                # (dk holds dc)
                 trst = st[0] + st[1] + st[2]
                 trdc = dCef[0] + dCef[1] + dCef[2]
                 s_st = 0.0
@@ -253,10 +273,11 @@ def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, e
                     s_st += tmp[a] * st[a]
                     s_dc += tmp[a] * dCef[a]
                 c3 = theta * D * (3.0 * lam + G2)
+                smu = sgn * mu0
                 for j in range(6):
                     dpj = theta * trst * dD[j] + trdc * dth[j] + (c3 if j < 3 else 0.0)
                     dqj = (theta * D * G2 * tmp[j] + theta * s_st * dD[j] + s_dc * dth[j]) / (2 * q)
-                    dk[j] = -mu0 * dpj / q + mu0 * ptr * dqj / (q * q)
+                    dk[j] = smu * dpj / q - smu * ptr * dqj / (q * q)
                     e2[j] = (1.0 - cr) / 3.0 * dpj  # g (e2 no longer needed)
         cC += cr * theta * D
         a1 += cr * theta

@@ -41,7 +41,12 @@ P_DMAX = 7
 P_FORMULATION = 8  #: 0 mazars, 1 dissipation, 2 consolidation (as float)
 P_CLOSURE = 9  #: 1.0 on, 0.0 off
 P_FRICTION = 10  #: 1.0 on, 0.0 off
-NPROPS = 11
+#: closure reference floor in units of eps0: r = max(I_max, floor * eps0) (eq. 4.70);
+#: 0.0 (a zero-initialised props array) means the spec's 1e-3 (kernel.R_FLOOR)
+P_CLOSURE_FLOOR = 11
+#: 1.0: friction cone mirrored on open cracks, q <= mu0 |tr sig_f| (option beyond the spec)
+P_OPEN_CAP = 12
+NPROPS = 13
 
 FORMULATIONS = ("mazars", "dissipation", "consolidation")
 

@@ -26,10 +26,15 @@ _RANGES: dict[str, tuple[str, Any]] = {
     "D_max": ("(0, 1)", lambda x: 0.0 < x < 1.0),
     "G_F": ("(0, inf) J/m^2", lambda x: x > 0),
     "h": ("(0, inf) m", lambda x: x > 0),
+    "closure_floor": ("(0, inf) (units of eps0)", lambda x: x > 0),
 }
-_BOOLS = ("closure", "friction")
+_BOOLS = ("closure", "friction", "open_crack_cap")
 REQUIRED_KEYS = ("E", "nu", "eps0", "k0", "formulation", "alpha0", "mu0", "closure", "friction")
-VALID_KEYS = (*REQUIRED_KEYS, "B0", "G_F", "h", "D_max")
+#: options with defaults = the spec (continuum-law.md §2)
+OPTION_KEYS = ("D_max", "closure_floor", "open_crack_cap")
+VALID_KEYS = (*REQUIRED_KEYS, "B0", "G_F", "h", *OPTION_KEYS)
+#: spec floor of the closure reference, r = max(I_max, 1e-3 eps0) (continuum-law.md §2)
+CLOSURE_FLOOR_DEFAULT = 1e-3
 
 
 @dataclass(frozen=True)
@@ -39,6 +44,20 @@ class MaterialParams:
 
     Friction acts on the crack stress, which exists only with closure: ``friction=True`` with
     ``closure=False`` is accepted and has no effect (sigma_f = 0, w_mu = 0).
+
+    Two options beyond the spec, defaults = the spec (bitwise the same results), both meant
+    to make sigma(eps) continuous for Newton solvers (RC wall shear cracks, W1 2026-12-12):
+
+    - ``closure_floor``: reference of eq. 4.70 ``r = max(I_max, closure_floor * eps0)``
+      (spec: 1e-3). For a crack that never opened (I_max ~ 0) the spec's floor makes theta
+      drop from >= 0.5 to 0.0015 over tr eps_f ~ 1e-3 eps0, a step at Newton scale; a floor
+      ~1 spreads the transition over tr eps_f ~ eps0. No effect once I_max > floor * eps0.
+    - ``open_crack_cap``: with friction, the Drucker-Prager cone of eq. 4.75-4.80 is also
+      applied to open cracks (tr sig_f_trial >= 0) mirrored, ``q <= mu0 |tr sig_f|`` (same
+      deviatoric radial return, sliding and w_mu counted). The spec keeps sigma_f_trial on
+      open cracks, so the crack shear jumps at tr sig_f = 0; with the cap the deviator of
+      sigma_f -> 0 from both sides. Uniaxial tension is unchanged for mu0 > 1/sqrt(3) (its
+      q/|tr sig_f| = 1/sqrt(3)), so spec §5 holds with mu0 = 2.89.
     """
 
     E: float
@@ -52,6 +71,8 @@ class MaterialParams:
     closure: bool
     friction: bool
     D_max: float = D_MAX_DEFAULT
+    closure_floor: float = CLOSURE_FLOOR_DEFAULT
+    open_crack_cap: bool = False
 
     @property
     def Y0(self) -> float:
@@ -109,7 +130,7 @@ class MaterialParams:
 
     def as_mapping(self) -> dict[str, Any]:
         """The keys of :meth:`from_mapping` (``B0`` form)."""
-        return {k: getattr(self, k) for k in (*REQUIRED_KEYS, "B0", "D_max")}
+        return {k: getattr(self, k) for k in (*REQUIRED_KEYS, "B0", *OPTION_KEYS)}
 
     def props_row(self) -> np.ndarray:
         """The kernel's per-point property row, shape ``(NPROPS,)`` (columns ``layout.P_*``)."""
@@ -125,6 +146,8 @@ class MaterialParams:
         row[L.P_FORMULATION] = float(L.FORMULATIONS.index(self.formulation))
         row[L.P_CLOSURE] = 1.0 if self.closure else 0.0
         row[L.P_FRICTION] = 1.0 if self.friction else 0.0
+        row[L.P_CLOSURE_FLOOR] = self.closure_floor
+        row[L.P_OPEN_CAP] = 1.0 if self.open_crack_cap else 0.0
         return row
 
     def props(self, n: int, eps0: np.ndarray | None = None,
