@@ -50,6 +50,13 @@ MATERIAL = {
     "closure": Key(True, "progressive crack closure on", bool),
     "friction": Key(True, "crack friction on", bool),
     "D_max": Key(1.0 - 1e-6, "damage cap", float, check=in_range(0.0, 1.0, True, True)),
+    "closure_floor": Key(1e-3, "floor of the closure reference r = max(I_max, closure_floor "
+                         "eps0) of eq. 4.70 (1e-3 = spec; ~1 spreads theta's open/closed "
+                         "transition of never-opened cracks over tr eps_f ~ eps0: continuous "
+                         "at Newton scale)", float, check=positive),
+    "open_crack_cap": Key(False, "friction cone also on open cracks, mirrored: q <= mu0 "
+                          "|tr sig_f| (false = spec; true makes sigma(eps) continuous at "
+                          "tr sig_f = 0)", bool),
     "eps0_law": Key("none", "random eps0 per cell", str, choices=("none", "normal")),
     "eps0_cv": Key(0.0, "coefficient of variation of eps0", float, check=in_range(0.0, 1.0)),
     "B0_law": Key("none", "random factor (mean 1) on B0 per cell", str,

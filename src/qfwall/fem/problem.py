@@ -27,7 +27,7 @@ from qfwall.material.params import MaterialParams
 from qfwall.material.regularisation import B0_from_GF
 
 LAW_KEYS = ("E", "nu", "eps0", "k0", "formulation", "alpha0", "mu0", "closure", "friction",
-            "D_max")
+            "D_max", "closure_floor", "open_crack_cap")
 
 
 @dataclass
