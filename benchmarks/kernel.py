@@ -2,7 +2,8 @@
 
     docker/run python3 benchmarks/kernel.py [--n 1000000] [--repeat 3] [--delta-D 0.02]
 
-For each regime (elastic, damage loading, unloading with closure, sliding) it builds 10^6
+For each regime (elastic, damage loading, unloading with closure, sliding, open-side sliding
+with the ``open_crack_cap`` option) it builds 10^6
 committed states, checks that the points really are in that regime, and times one
 ``update`` call (stress + consistent tangent + trial state) after JIT warm-up, on one core
 (the kernel is a serial loop). Then it measures the JIT compile time of ``update`` in a fresh
@@ -73,6 +74,16 @@ def regimes(n, rng):
     e4[:, 3:] += rng.choice([-1.0, 1.0], size=(n, 3)) * 4e-4
     new = step(e4, stf, propsf)
     out.append(("sliding", e4, stf, propsf, np.mean(new[:, L.W_MU] > stf[:, L.W_MU])))
+    # open_crack_cap (option beyond the spec): open cracks sliding on the mirrored cone
+    pc = MaterialParams.from_mapping({**BASE, "friction": True, "mu0": 0.05,
+                                      "open_crack_cap": True})
+    propsc = pc.props(n)
+    stc = step(e1, zero, propsc)
+    e6 = stc[:, L.EPS].copy()
+    e6[:, 3:] += rng.choice([-1.0, 1.0], size=(n, 3)) * 4e-4
+    new = step(e6, stc, propsc)
+    open_slid = (new[:, L.W_MU] > stc[:, L.W_MU]) & (new[:, L.SIG_F][:, :3].sum(1) >= 0)
+    out.append(("open-side sliding (cap)", e6, stc, propsc, np.mean(open_slid)))
     e5 = np.zeros((n, 6))
     e5[:, 0] = rng.uniform(5e-4, 2e-3, n)  # uniaxial stress strain, D -> 0.999 in one step
     e5[:, 1:3] = -0.2 * e5[:, :1]
