@@ -20,7 +20,8 @@ the first step of a segment that moves ``lambda`` away flips ``s``). ``lambda`` 
 while the monitor advances (a limit point: logged); the segment ends when ``lambda`` reaches
 the vertex: a step whose ``lambda`` crosses it (or whose linear prediction from the last
 step's ``d lambda / d c`` does) is replaced by a load-controlled step to the vertex exactly;
-if that fails, the monitor increment shrinks to land short of it by interpolation. When
+if that fails, the monitor increment shrinks to land short of it by interpolation (0.9 of
+the way), and load control is tried again within 2 % of the segment's range. When
 ``lambda`` falls below its extreme of the segment by ``limit_drop`` x the segment's range,
 the vertex is taken as unreachable: ``at_limit = "stop"`` ends the run, ``"next"`` ends the
 segment there (e.g. unload), ``"follow"`` goes on along the descending branch.
@@ -260,7 +261,7 @@ class Driver:
     def _segment(self, lam: float, seg: int) -> dict:
         """Bookkeeping of one segment: start and extreme of lambda, last slope, flags."""
         return {"seg": seg, "lam0": lam, "ext": lam, "ext_step": None, "slope": None,
-                "first": True, "flipped": False, "in_limit": False}
+                "first": True, "flipped": False, "in_limit": False, "land_failed": False}
 
     def _load_target_attempt(self, sg: dict, lam: float, cval: float, end: float,
                              direction: float, inc: float, snap) -> tuple:
@@ -289,16 +290,18 @@ class Driver:
                 return res, ctrl.target, False, inc
             pred = res.lam
             self._revert(snap)
-        # the step would reach or cross the vertex: land on it under load control
-        res = newton.step(end, None)
-        if res.converged:
-            return res, self._value(self.p.monitors[self.lc["monitor"]], self._u()), True, inc
-        self._revert(snap)
         frac = (end - lam) / (pred - lam) if pred != lam else 0.5
         new_inc = inc * 0.9 * min(max(frac, 0.05), 1.0)
-        self.log(f"load-level targets: landing on {end:g} under load control failed "
-                 f"({res.reason}); monitor increment {inc:.4g} -> {new_inc:.4g}")
-        sg["slope"] = None  # retry under indirect control
+        # the step would reach or cross the vertex: land on it under load control (after a
+        # failed landing in this segment, only once within 2 % of the segment's range)
+        if not sg["land_failed"] or abs(end - lam) <= 0.02 * abs(end - sg["lam0"]):
+            res = newton.step(end, None)
+            if res.converged:
+                return res, self._value(self.p.monitors[self.lc["monitor"]], self._u()), True, inc
+            self._revert(snap)
+            sg["land_failed"] = True
+            self.log(f"load-level targets: landing on {end:g} under load control failed "
+                     f"({res.reason}); monitor increment {inc:.4g} -> {new_inc:.4g}")
         ctrl.target = cval + mdir * new_inc
         res = newton.step(lam, ctrl)
         if res.converged and (res.lam - end) * direction >= 0:  # crossed again
