@@ -65,6 +65,10 @@ MATERIAL = {
     "closure": Key(True, "progressive crack closure on/off", bool),
     "friction": Key(True, "crack friction on/off", bool),
     "D_max": Key(D_MAX_DEFAULT, "damage cap", float, check=in_range(0, 1, True, True)),
+    "closure_floor": Key(1e-3, "floor of the closure reference r = max(I_max, closure_floor "
+                         "eps0) (eq. 4.70); spec 1e-3", float, check=positive),
+    "open_crack_cap": Key(False, "friction cone also on open cracks, q <= mu0 |tr sig_f| "
+                          "(beyond the spec: sigma continuous at tr sig_f = 0)", bool),
 }
 VARIANT = {"label": Key(REQUIRED, "name of the curve", str)}
 VARIANT.update({k: Key(None, f"overrides material.{k}", v.type, v.choices, v.check)
