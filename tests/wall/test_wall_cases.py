@@ -65,6 +65,9 @@ def test_case_file_matches_spec_and_geometry(name):
     assert np.allclose(mon["u8"]["point"], lay.points["p8"][0])
     assert case["dirichlet"][0]["boundary"] == "clamped"
     assert case["loading"]["reaction_boundary"] == "clamped"
+    # the two documented deviations from the spec (continuity of sigma(eps) for Newton)
+    web = case["materials"]["web"]
+    assert (web["closure_floor"], web["open_crack_cap"]) == (1.0, True)
     lc = case["loading"]
     # the history gives force levels (MN); every step advances u9_u10 toward the next one
     assert (lc["control"], lc["targets"], lc["monitor"]) == ("indirect", "load", "u9_u10")
