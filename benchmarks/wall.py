@@ -12,7 +12,8 @@ itself), fields output off, and prints on rank 0:
   factorisations / preconditioner set-ups and back-solves), s per iteration;
 - factorisations vs back-substitutions, and PETSc's symbolic vs numeric LU counts (is the
   symbolic analysis reused?);
-- wall-clock time to reach each ``--levels`` load factor (|lambda|, first time reached).
+- wall-clock time to reach each ``--levels`` load factor (|lambda|, first time reached);
+  the loop's CPU time of rank 0 too (less sensitive to a shared machine than wall time).
 The residual norms of every Newton attempt go to ``OUT/residuals.json``.
 The last line is a JSON record of the same figures (for tables).
 """
@@ -94,7 +95,7 @@ def worker(args: argparse.Namespace) -> None:
     ev = {name: PETSc.Log.Event(name) for name in ("MatLUFactorSym", "MatLUFactorNum",
                                                    "MatCholFctrSym", "MatCholFctrNum")}
     PETSc.Log.begin()
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     failed = ""
     try:
         driver.run()
@@ -103,6 +104,7 @@ def worker(args: argparse.Namespace) -> None:
     finally:
         driver.log.close()
     total = time.perf_counter() - t0
+    cpu = time.process_time() - cpu0
     rows = driver.rows
     t = driver._timers() if not hasattr(driver, "timers") else driver.timers
     sol = newton.solver
@@ -120,7 +122,7 @@ def worker(args: argparse.Namespace) -> None:
            "iterations_total": n_it, "failed_attempts": sum(1 for _, ok in attempts if not ok),
            "final_load": rows[-1]["load_factor"] if rows else None,
            "max_load": max(lams) if lams else None, "build_s": round(t_build, 2),
-           "total_s": round(total, 2), "time_to_level_s": reach,
+           "total_s": round(total, 2), "cpu_s": round(cpu, 2), "time_to_level_s": reach,
            "phases_s": {k: round(float(t[k]), 2) for k in ("strain", "kernel", "assembly",
                                                             "solve")},
            "setups": sol.counts["setups"], "backsolves": sol.counts["backsolves"],
@@ -143,7 +145,7 @@ def worker(args: argparse.Namespace) -> None:
     ph = rec["phases_s"]
     print("  time (s): " + ", ".join(f"{k} {v}" for k, v in ph.items())
           + f" [solve = set-up {rec['setup_s']} + back-solves {rec['backsolve_s']}], loop "
-          f"{rec['total_s']}, build {rec['build_s']}")
+          f"{rec['total_s']} (CPU {rec['cpu_s']} on rank 0), build {rec['build_s']}")
     print(f"  linear: {rec['setups']} factorisations / set-ups, {rec['backsolves']} back-solves;"
           f" PETSc LU/Cholesky symbolic {rec['lu_symbolic']}, numeric {rec['lu_numeric']}")
     print("  time to reach |lambda| >= " + ", ".join(
