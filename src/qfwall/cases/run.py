@@ -172,6 +172,23 @@ SCHEMA = {
         "secant_refactor": Key(1, "secant: assemble and factorise the matrix every N "
                                "iterations, back-substitutions with the last factors between "
                                "(1 = every iteration)", int, check=positive),
+        "acceleration": Key("none", "secant fixed point: none or anderson (Anderson mixing of "
+                            "the last anderson_depth iterates; use with secant_refactor > 1)",
+                            str, choices=("none", "anderson")),
+        "anderson_depth": Key(5, "Anderson: previous iterates combined", int, check=positive),
+        "anderson_patience": Key(10, "Anderson: plain secant for the rest of the step after "
+                                 "this many iterations without a new lowest residual; 0 = never",
+                                 int, check=non_negative),
+        "secant_refactor_rate": Key(0.0, "secant: also re-factorise when an iteration with old "
+                                    "factors reduced the residual by less than this factor; "
+                                    "0 = off", float, check=in_range(0.0, 1.0)),
+        "secant_cholesky": Key(True, "factorise the symmetric secant matrix as LDL^T (MUMPS) "
+                               "instead of LU", bool),
+        "mumps_ordering": Key("auto", "MUMPS ordering (ICNTL(7))", str,
+                              choices=("auto", "metis", "pord", "scotch", "amd", "amf", "qamd")),
+        "mumps_blr": Key(0.0, "MUMPS block low-rank dropping tolerance (CNTL(7), e.g. 1e-8; "
+                         "0 = off); the factors then precondition GMRES (krylov_rtol)",
+                         float, check=in_range(0.0, 1.0)),
         "mumps_icntl_14": Key(200, "MUMPS workspace increase (%)", int, check=positive),
         "krylov_rtol": Key(1e-10, "relative tolerance of GMRES", float, check=positive),
     },
@@ -274,12 +291,16 @@ def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
     sc = case["solver"]
     nns = rigid_body_modes(problem.V) if (sc["linear"] != "mumps" and not problem.system.block) \
         else None
-    solver = LinearSolver(comm, sc["linear"], sc["krylov_rtol"], sc["mumps_icntl_14"], nns)
+    solver = LinearSolver(comm, sc["linear"], sc["krylov_rtol"], sc["mumps_icntl_14"], nns,
+                          mumps_ordering=sc["mumps_ordering"], mumps_blr=sc["mumps_blr"])
     newton = Newton(problem.system, solver, NewtonOptions(
         sc["rtol"], sc["atol"], sc["max_iterations"], sc["line_search"],
         tangent=sc["tangent"], auto_switch=sc["auto_switch"],
         secant_max_iterations=sc["secant_max_iterations"],
-        secant_refactor=sc["secant_refactor"]))
+        secant_refactor=sc["secant_refactor"], acceleration=sc["acceleration"],
+        anderson_depth=sc["anderson_depth"], anderson_patience=sc["anderson_patience"],
+        secant_refactor_rate=sc["secant_refactor_rate"],
+        secant_cholesky=sc["secant_cholesky"]))
     log(f"qfwall run: {ncells} cells, {problem.V.dofmap.index_map.size_global * tdim} dofs, "
         f"{problem.state.nq} points/cell, {comm.size} rank(s), solver {sc['linear']}")
     return Driver(problem, newton, case["loading"], case["output"], out, log)
