@@ -118,6 +118,13 @@ class PeakRun:
     x: np.ndarray | None = None
     y: np.ndarray | None = None
 
+    def at_end(self) -> bool:
+        """Whether the mean curve's maximum sits in the last 2 % of the test: no peak was
+        reached, the 'peak' is then the stress at the end of the test (a lower bound)."""
+        if self.y is None or len(self.y) < 2:
+            return False
+        return int(np.argmax(self.y)) >= int(0.98 * (len(self.y) - 1))
+
 
 @dataclass
 class LatticeData:
@@ -300,7 +307,8 @@ def _identify_k0(data, base, values, opt, inv, curves, log) -> float:
             return C.compression_peak(q, opt.compression_strain_min)[0]
 
         r = solve_scalar("k0", f, run.peak, grid, "smallest")
-        r.extra.update(test=test, formulation=form,
+        r.extra.update(test=test, formulation=form, lattice_peak_at_end=run.at_end(),
+                       lattice_test_end=float(run.x[-1]) if run.x is not None else None,
                        lattice_tension_peak=float(np.mean([np.max(t.stress)
                                                            for t in data.tension])),
                        # uniaxial / simple-shear damage thresholds of the continuum
@@ -332,8 +340,7 @@ def _cracks(data, base, E, values, opt, inv, curves, log) -> None:
     xb, pb = cyc.unloading("broken")
     other = fit_alpha0(xb, pb) if opt.closure_proportion != "broken" else direct
     jump = float(np.max(np.abs(np.diff(p)))) if p.size > 1 else float("nan")
-    half = float(np.interp(0.5, p[::-1], x[::-1])) if p.size > 1 and p.max() > 0.5 else \
-        float("nan")
+    half = float(x[int(np.argmax(p >= 0.5))]) if p.size and p.max() >= 0.5 else float("nan")
     diag = {"proportion": opt.closure_proportion, "broken_at_turn": float(pb[0]),
             "broken_at_end": float(pb[-1]), "opened_at_end": float(p[-1]),
             "largest_step_change": jump, "x_at_half": half,

@@ -77,7 +77,9 @@ def closure(res: Identification, out: Path) -> str | None:
                 label=f"continuum theta (RMS {v['rms']:.3f})")
     xs = np.linspace(-1, 1, 201)
     ax.plot(xs, theta_of_ratio(xs, a0), "k:", label=f"eq. 4.70 with alpha0 = {a0:.3g}")
-    ax.set(xlabel="eps_f / eps_f_max (unloading)", ylabel="closed-crack proportion / theta",
+    prop = res.inverses["alpha0"].extra.get("proportion", "") if "alpha0" in res.inverses else ""
+    ax.set(xlabel="eps / eps_u = tr eps_f / I_max (unloading)",
+           ylabel=f"closed-crack proportion ({prop}) / theta",
            title="closure (figs. 5.8-5.9)")
     ax.legend(fontsize=7)
     return _save(fig, out, "closure.png")
@@ -96,13 +98,17 @@ def friction(res: Identification, out: Path) -> str | None:
                    label="rejected: energy balance violated")
     ax[0].axhline(inv.target, color="k", ls="--", label="lattice E_mu")
     ax[0].axvline(inv.value, color="C3", ls=":", label=f"mu0 = {inv.value:.3g}")
-    ax[0].set(xlabel="mu0 (sqrt(J2)/tr scale)", ylabel="friction energy of the cycle (J)",
+    ax[0].set(xlabel="mu0 (sqrt(J2)/tr scale)", ylabel="friction energy, unload-reload (J)"
+              if fr.get("window") == "cycle" else "friction energy of the path (J)",
               title="friction energy vs mu0 (fig. 5.10)")
     ax[0].legend(fontsize=8)
     c = fr["continuum"]
     t = np.arange(c["E_mu"].size) / max(c["E_mu"].size - 1, 1)
     tl = np.arange(fr["lattice_E_mu"].size) / max(fr["lattice_E_mu"].size - 1, 1)
     ax[1].plot(tl, fr["lattice_E_mu"], "k--", label="lattice")
+    if "lattice_turn" in fr and fr.get("window") == "cycle":
+        ax[1].axvline(tl[fr["lattice_turn"]], color="0.6", ls=":",
+                      label="unloading starts (compared from here)")
     ax[1].plot(t, c["E_mu"], "C0", label=f"continuum, mu0 = {inv.value:.3g}")
     ax[1].set(xlabel="pseudo-time of the load-unload-reload cycle", ylabel="E_mu (J)",
               title=f"cycle at eps_f_max = {fr['eps_f_max']:.2e}")

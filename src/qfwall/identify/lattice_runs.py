@@ -113,11 +113,16 @@ def cycle_run(results: list[dict], turning: list, volume: float | None = None) -
                     broken=broken)
 
 
-def peak_run(results: list[dict]) -> PeakRun:
-    peaks = [abs(float(r["scalars"]["peak"])) for r in results]
-    n = min(len(r["curves"]["strain"]) for r in results)
-    x = np.mean([r["curves"]["strain"][:n] for r in results], axis=0)
-    y = np.mean([np.abs(r["curves"]["stress"][:n]) for r in results], axis=0)
+def peak_run(results: list[dict], sign: float = 1.0) -> PeakRun:
+    """Mean over realizations of the peak of ``sign * stress`` (``sign = -1`` for
+    compression), read on the curves: the lattice's ``scalars["peak"]`` takes the largest
+    positive stress whenever one exists, so round-off tension (1e-7 Pa) in a compression
+    test would be read as its peak."""
+    curves = [sign * np.asarray(r["curves"]["stress"], float) for r in results]
+    peaks = [float(np.max(c)) for c in curves]
+    n = min(len(c) for c in curves)
+    x = np.mean([np.asarray(r["curves"]["strain"][:n], float) for r in results], axis=0)
+    y = np.mean([c[:n] for c in curves], axis=0)
     return PeakRun(float(np.mean(peaks)), x, y)
 
 
@@ -176,7 +181,7 @@ def collect(camp: Campaign, cfg: dict, formulation: str, log: Callable = print) 
                          size=ck["size"],
                          contact=camp.solver.get("contact", True) and ck["contact"], k_p=ck["k_p"])
         data.compression = peak_run(run_many(camp, spec, cc["peak_realizations"],
-                                             offset=20_000))
+                                             offset=20_000), sign=-1.0)
         log(f"lattice compression (k_p = {ck['k_p']}): peak {data.compression.peak:.4g} Pa")
     data.meta["timers"]["peaks"] = time.perf_counter() - t2
     data.meta["E_lattice"] = E_l

@@ -138,7 +138,8 @@ def _explain_k0(res: Identification, meta: dict) -> dict[str, str]:
                                 f"{np.nanmin(r.response) / 1e6:.3g}-"
                                 f"{np.nanmax(r.response) / 1e6:.3g} MPa "
                                 f"over k0 in [{r.grid[0]:.3g}, {r.grid[-1]:.3g}]"
-                                + ("" if r.bracketed else " (not reached: closest k0)") + ".")
+                                + ("" if r.bracketed else " (not reached: closest k0)") + "."
+                                + _no_peak(r))
     k = inv.get("k0")
     if k is None:
         ex["k0"] = "no lattice test for this formulation"
@@ -164,13 +165,22 @@ def _explain_k0(res: Identification, meta: dict) -> dict[str, str]:
             "inclined cracks open, the blocked dilatancy puts the struts between them in "
             "compression and they keep carrying shear, which a scalar isotropic damage at "
             "eps_yy = 0 cannot (see demos/identify/diagnostics for the vertical reaction). "
-            "The closest k0 of the scan is reported.")
+            "The closest k0 of the scan is reported." + _no_peak(k))
     else:
         ex["k0"] = (f"from the lattice compression peak {_g(k.target / 1e6)} MPa; the "
                     f"continuum peak spans {np.nanmin(k.response) / 1e6:.3g}-"
                     f"{np.nanmax(k.response) / 1e6:.3g} MPa over k0 in "
-                    f"[{k.grid[0]:.3g}, {k.grid[-1]:.3g}].")
+                    f"[{k.grid[0]:.3g}, {k.grid[-1]:.3g}]." + _no_peak(k))
     return ex
+
+
+def _no_peak(r) -> str:
+    if not r.extra.get("lattice_peak_at_end"):
+        return ""
+    return (f" Caution: the mean lattice {r.extra.get('test')} curve has no peak before the end "
+            f"of the test ({_g(r.extra.get('lattice_test_end'))}): its 'peak' is the stress at "
+            "the end, a lower bound, and this k0 only says where the continuum reaches that "
+            "stress.")
 
 
 def write_report(res: Identification, out: Path, meta: dict) -> Path:
