@@ -203,8 +203,11 @@ def nearest_written_step(folder: Path, c: dict, load: float) -> int | None:
     h5 = folder / "fields.h5"
     if not h5.is_file():
         return None
-    with h5py.File(h5, "r") as f:
-        written = {int(k) for k in f["Function/D"].keys()}
+    try:
+        with h5py.File(h5, "r") as f:
+            written = {int(k) for k in f["Function/D"].keys()}
+    except OSError:  # e.g. a run killed before closing its XDMF/HDF5 file
+        return None
     F = force_of(c)
     steps = c["step"].astype(int)
     reach = np.flatnonzero(np.abs(F) >= abs(load) * (1 - 1e-9))
@@ -384,8 +387,11 @@ def _last_written(folder: Path) -> int | None:
     h5 = folder / "fields.h5"
     if not h5.is_file():
         return None
-    with h5py.File(h5, "r") as f:
-        return max(int(k) for k in f["Function/D"].keys())
+    try:
+        with h5py.File(h5, "r") as f:
+            return max(int(k) for k in f["Function/D"].keys())
+    except OSError:
+        return None
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -418,7 +424,7 @@ def main(args: argparse.Namespace) -> int:
     for load in args.loads:
         step = nearest_written_step(folder, c, 1e6 * load)
         if step is None:
-            lines.append(f"{load} MN: no written fields")
+            lines.append(f"{load} MN: no written fields (or fields.h5 unreadable)")
             continue
         i = int(np.flatnonzero(c["step"].astype(int) == step)[0])
         F = float(force_of(c)[i])
