@@ -110,6 +110,8 @@ DOCS = {
         "contact": "frictional contact on (false: pure saw-tooth lattice)",
         "tol": "convergence: residual / external force norm",
         "relax_tol": "relaxation: halve h when the residual grows by more than this",
+        "relax_rel": "relaxation: also halve h when the residual grows by this relative factor",
+        "relax_back": "relaxation: a step multiplying the residual by more is taken back",
         "h_min": "smallest relaxation factor h",
         "relax_recover": "h doubles again after this many successive residual decreases",
         "slip_kt": "factor on the predictor's tangential stiffness of slipping contacts",
