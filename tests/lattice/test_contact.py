@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from qfwall.lattice.contact import contact_forces, narrow_phase
+from qfwall.lattice.contact import contact_forces, contact_jacobians, narrow_phase
 from qfwall.lattice.mesh import MAXV, Lattice
 from qfwall.lattice.solver import Problem, Solver, SolverOptions
 from qfwall.lattice.spec import Material
@@ -74,6 +74,36 @@ def test_stick_then_slip_at_mu_Fn():
         states.append(Ft[0] / (mu * Fn))
         ut0, dus0 = ut, dus
     assert states[0] < 1.0 and states[-1] == pytest.approx(1.0, rel=1e-12)
+
+
+def test_tangent_at_the_slip_limit_is_the_slip_branch():
+    """A contact just past mu F_n: the consistent tangent (status frozen) is the derivative
+    of the slip branch (one-sided difference into slip), not the average of the stick and
+    slip branches that central differences across the limit give."""
+    X = np.array([[0.0, 0.0], [0.002 - 1e-6, 0.0]])  # 1 um overlap along x: n = x, t = y
+    verts, nv = _verts(2)
+    E, mu, lc = 46e9, 0.7, 0.002
+    u = np.zeros((2, 3))
+    u[0, 1] = 1e-6
+    for _ in range(20):  # u_y of particle 0 with F_t = mu F_n (F_n, k_t, t depend on it)
+        _, (f, Fn, Ft, ut, dus) = _contact(X, u, u, E=E, mu=mu, lc=lc)
+        u[0, 1] *= mu * Fn[0] / Ft[0]
+    u[0, 1] *= 1 + 1e-9
+    _, (f0, Fn, Ft, ut, dus) = _contact(X, u, u, E=E, mu=mu, lc=lc)
+    assert dus[0] > 0 and Ft[0] == pytest.approx(mu * Fn[0], rel=1e-12)  # slipping
+    h = 1e-8 * lc
+    args = (X, u, u, verts, nv, np.array([0]), np.array([1]), np.array([lc]), np.zeros(1),
+            np.zeros(1), E, mu, h, h / lc, 0.0)
+    frozen = contact_jacobians(*args, np.array([1]))[0]
+    free = contact_jacobians(*args)[0]
+    d = 1e-4 * u[0, 1]  # one-sided, further into slip
+    up = u.copy()
+    up[0, 1] += d
+    _, (f1, *_) = _contact(X, up, up, E=E, mu=mu, lc=lc)
+    col = -(f1 - f0) / d  # -d f_c / d u_0y
+    scale = np.abs(col).max()
+    np.testing.assert_allclose(frozen[:, 1], col, atol=1e-3 * scale)
+    assert np.abs(free[:, 1] - col).max() > 0.1 * scale
 
 
 def _two_particle_problem(F):

@@ -232,8 +232,11 @@ def narrow_phase(X, u, verts, nverts, pi, pj, area_tol):
 
 
 @numba.njit(cache=True)
-def _pair_force(X, u, du, i, j, S, Lc, nx_, ny_, cx, cy, lc, ut0, dus0, E, mu, f6):
-    """Force of one contact on the dofs (i, j) into ``f6``; returns (F_n, F_t, u_t, du_s)."""
+def _pair_force(X, u, du, i, j, S, Lc, nx_, ny_, cx, cy, lc, ut0, dus0, E, mu, f6, mode=-1):
+    """Force of one contact on the dofs (i, j) into ``f6``; returns (F_n, F_t, u_t, du_s).
+
+    ``mode``: -1 the return mapping of eq. 2.5-2.7 decides stick or slip; 0 stick, 1 slip
+    with F_t = +mu F_n, 2 slip with F_t = -mu F_n (the status frozen, for the tangent)."""
     tx = -ny_
     ty = nx_
     rix = cx - (X[i, 0] + u[i, 0])
@@ -250,8 +253,11 @@ def _pair_force(X, u, du, i, j, S, Lc, nx_, ny_, cx, cy, lc, ut0, dus0, E, mu, f
     kt = E * Lc**3 / 12.0 / lc**3
     trial = kt * (ut - dus0)
     lim = mu * Fn
-    if abs(trial) > lim:
-        Ft = lim if trial > 0 else -lim
+    if (mode < 0 and abs(trial) > lim) or mode > 0:
+        if mode < 0:
+            Ft = lim if trial > 0 else -lim
+        else:
+            Ft = lim if mode == 1 else -lim
         dus = ut - Ft / kt
     else:
         Ft = trial
@@ -296,7 +302,7 @@ def contact_forces(X, u, du, ci, cj, S, Lc, nrm, C, lc, ut0, dus0, E, mu, ndof):
 
 @numba.njit(cache=True)
 def contact_jacobians(X, u, du, verts, nverts, ci, cj, lc, ut0, dus0, E, mu, h, h_theta,
-                      area_tol=0.0):
+                      area_tol=0.0, status=None):
     """Consistent linearisation ``-d f_c / d u`` of each contact on its 6 dofs (k, 6, 6).
 
     Central differences of the whole contact law of eq. 2.2-2.7 (intersection polygon,
@@ -305,6 +311,14 @@ def contact_jacobians(X, u, du, verts, nverts, ci, cj, lc, ut0, dus0, E, mu, h, 
     (the effective area of :class:`qfwall.lattice.detect.ContactDetector`). The polygon
     intersection has no convenient closed-form derivative; 12 evaluations of a 6-gon clip
     per contact cost microseconds. Not symmetric in general (slip, rotating normal).
+
+    ``status`` (k,) int: the stick (0) / slip (1: F_t = +mu F_n, 2: -mu F_n) status of each
+    contact at ``u``, kept at the perturbed states (``None``: the return mapping decides).
+    Without it a contact lying at the stick/slip boundary gets the average of the two
+    branches' tangents - measured on the cyclic demo (l_p = 10 mm, step 390): one such
+    slipping contact made the directional derivative of the residual 45 % wrong along the
+    Newton step, for steps from 1e-4 to 0.1 of it, and the equilibrium cycled for 200
+    iterations. The tangent of the current status is the consistent one (radial return).
     """
     m = len(ci)
     out = np.zeros((m, 6, 6))
@@ -330,7 +344,7 @@ def contact_jacobians(X, u, du, verts, nverts, ci, cj, lc, ut0, dus0, E, mu, h, 
                 f6 = fp if sgn > 0 else fm
                 if S > 0.0:
                     _pair_force(X, up, dup, i, j, S, L, nx_, ny_, cx, cy, lc[q], ut0[q],
-                                dus0[q], E, mu, f6)
+                                dus0[q], E, mu, f6, -1 if status is None else status[q])
                 else:
                     f6[:] = 0.0
             up[p, c] = u[p, c]

@@ -86,6 +86,7 @@ def run_test(spec: TestSpec | dict, seed: int, keep_lattice: bool = True, callba
         "E_mu_end": float(curves["E_mu"][-1]),
         # solver work: event-driven removals, increments solved with contacts, iterations
         "n_events": solver.n_events, "n_nonlinear_steps": solver.n_nonlinear,
+        "backtracks": solver.n_backtracks,
         "iterations": int(np.sum(curves["iterations"])),
         "gmres_iterations": solver.cls.n_iter,
         "factorizations": solver.ls.n_factor + solver.cls.base.n_factor,

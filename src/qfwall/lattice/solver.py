@@ -112,6 +112,12 @@ def _lookup(sorted_keys: np.ndarray, keys: np.ndarray, *values: np.ndarray):
     return tuple(np.where(old, v[pos], 0.0) for v in values)
 
 
+def _status(Ft: np.ndarray, dus: np.ndarray, dus0: np.ndarray) -> np.ndarray:
+    """Stick (0) / slip (1: F_t > 0, 2: F_t < 0) of each contact from its return mapping
+    (a slipping contact has updated its slip)."""
+    return np.where(dus != dus0, np.where(Ft > 0, 1, 2), 0).astype(np.int64)
+
+
 class Solver(EventDriven):
     """State and algorithm of one realization (see module docstring)."""
 
@@ -218,7 +224,7 @@ class Solver(EventDriven):
             cs.ke = contact_jacobians(self.L.centres, u.reshape(-1, 3), du, self.L.verts,
                                       self.L.nverts, cs.ci, cs.cj, cs.lc, ut0, dus0,
                                       self.mat.E_bar, self.mat.mu, h, h / self.L.l_p,
-                                      self.detector.area_tol)
+                                      self.detector.area_tol, _status(Ft, dus, dus0))
         self._fc_norm = float(np.linalg.norm(fc))
         self.timers["contact"] += time.perf_counter() - t0
         # fc is the force exerted ON the particles: it enters the internal forces with "-"
