@@ -74,7 +74,7 @@ def main() -> None:
         print(f"  event-driven removals {sc['n_events']}, increments with contacts "
               f"{sc['n_nonlinear_steps']}, predictor-corrector iterations {sc['iterations']}, "
               f"GMRES iterations {sc['gmres_iterations']}, factorizations "
-              f"{sc['factorizations']}")
+              f"{sc['factorizations']}, relaxation take-backs {sc['backtracks']}")
         print(f"  E = {sc['E'] / 1e9:.2f} GPa, nu = {sc['nu']:.3f} (thesis 37 GPa, 0.21), "
               f"E_nominal = {sc['E_nominal'] / 1e9:.2f} GPa")
         print(f"  peak {sc['peak'] / 1e6:.3f} MPa at eps {sc['x_at_peak']:.3g}, "
@@ -89,6 +89,9 @@ def main() -> None:
               f"{a.campaign} realizations on {a.workers} workers: {wall:.1f} s wall; "
               f"extrapolated 200 realizations: {200 * wall / a.campaign / 60:.1f} min "
               f"(goal <= 60 min); load average {os.getloadavg()[0]:.1f}")
+        for k in ("cpu", "not_converged", "iterations"):
+            print(f"  {k} per realization: "
+                  + ", ".join(f"{p[k]:.4g}" for p in c.per_realization))
         for k in ("E", "nu", "E_E0", "E_F0", "peak"):
             print(f"  {k}: mean {c.mean[k]:.4g}, cv {c.cv[k]:.3g}")
 

@@ -318,7 +318,11 @@ def contact_jacobians(X, u, du, verts, nverts, ci, cj, lc, ut0, dus0, E, mu, h, 
     branches' tangents - measured on the cyclic demo (l_p = 10 mm, step 390): one such
     slipping contact made the directional derivative of the residual 45 % wrong along the
     Newton step, for steps from 1e-4 to 0.1 of it, and the equilibrium cycled for 200
-    iterations. The tangent of the current status is the consistent one (radial return).
+    iterations. The tangent of the current status is the consistent one (radial return);
+    it is the solver's option ``frozen_status`` and off by default: on the whole cyclic demo
+    it left more equilibria unconverged (l_p = 5 mm: 75 against 41; l_p = 10 mm: 10 and 10),
+    as Newton with one-sided tangents alternates across the slip limit while the averaged
+    tangent acts as a regularised slip limit there.
     """
     m = len(ci)
     out = np.zeros((m, 6, 6))

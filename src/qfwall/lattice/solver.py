@@ -88,6 +88,8 @@ class SolverOptions:
     relax_tol: float = 1e-4
     relax_rel: float = 1e-2
     relax_back: float = 10.0
+    stall_iter: int = 30
+    frozen_status: bool = False
     h_min: float = 1.0 / 64
     relax_recover: int = 3
     slip_kt: float = 1.0
@@ -224,7 +226,8 @@ class Solver(EventDriven):
             cs.ke = contact_jacobians(self.L.centres, u.reshape(-1, 3), du, self.L.verts,
                                       self.L.nverts, cs.ci, cs.cj, cs.lc, ut0, dus0,
                                       self.mat.E_bar, self.mat.mu, h, h / self.L.l_p,
-                                      self.detector.area_tol, _status(Ft, dus, dus0))
+                                      self.detector.area_tol,
+                                      _status(Ft, dus, dus0) if self.opt.frozen_status else None)
         self._fc_norm = float(np.linalg.norm(fc))
         self.timers["contact"] += time.perf_counter() - t0
         # fc is the force exerted ON the particles: it enters the internal forces with "-"
@@ -249,6 +252,7 @@ class Solver(EventDriven):
         h = 1.0
         floor = self.mat.E_bar * self.mat.thickness * self.L.l_p * 1e-12
         acc = None  # last accepted iterate: (u, res, idx, x)
+        best, it_best = np.inf, 0
         n_down = 0
         for it in range(self.opt.max_iter + 1):
             f_int, trial = self._forces(u, u_commit)
@@ -263,7 +267,14 @@ class Solver(EventDriven):
             if self.debug:
                 nc = len(trial[0]) if trial is not None else 0
                 print(f"    it {it} res {res:.3e} h {h} contacts {nc} |u| {np.abs(u).max():.3e}")
-            if res < self.opt.tol or it == self.opt.max_iter:
+            if res < best:
+                best, it_best = res, it
+            # stagnation: no new best residual for stall_iter iterations - stop there (the
+            # equilibrium is counted as not converged, as at max_iter). Measured (seed 100,
+            # 2500-particle tension): after the specimen separates every increment stalled
+            # at 7e-7 .. 1e-6 for the 200 iterations (1.5 s CPU each, 300 increments).
+            stalled = it - it_best >= self.opt.stall_iter
+            if res < self.opt.tol or it == self.opt.max_iter or stalled:
                 if res >= self.opt.tol:
                     self.not_converged += 1
                 return u, f_int, trial, it, res

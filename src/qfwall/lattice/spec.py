@@ -112,6 +112,10 @@ DOCS = {
         "relax_tol": "relaxation: halve h when the residual grows by more than this",
         "relax_rel": "relaxation: also halve h when the residual grows by this relative factor",
         "relax_back": "relaxation: a step multiplying the residual by more is taken back",
+        "stall_iter": "stop an equilibrium (not converged) after this many iterations without a "
+                      "new smallest residual",
+        "frozen_status": "contact tangent with the stick/slip status of the iterate frozen "
+                         "(false: central differences across the slip limit)",
         "h_min": "smallest relaxation factor h",
         "relax_recover": "h doubles again after this many successive residual decreases",
         "slip_kt": "factor on the predictor's tangential stiffness of slipping contacts",
