@@ -236,17 +236,19 @@ class Solver(EventDriven):
     def equilibrium(self, u: np.ndarray, u_commit: np.ndarray, F_ext: np.ndarray):
         """Predictor–corrector at fixed load (eq. 2.10–2.20); returns (u, f_int, trial, it, res).
 
-        Relaxation (eq. 2.20): ``h`` is halved when the relative residual grows by more than
-        ``relax_tol``, or (below that level, where eq. 2.20 never acts) by the relative
-        margin ``relax_rel``. The step that made it grow is taken back: the iterate restarts
-        from the last accepted state along the same predicted direction with the halved
-        ``h`` (no new linear solve). Measured on the cyclic demo at l_p = 10 mm (seed 0): no
-        contact changed status (open/closed, stick/slip) in the unconverged equilibria;
-        the residual cycled with a fixed status - a full step on sliver contacts between
-        nearly parallel crack faces (area quadratic in the penetration, S_r x7.5 in one
-        step) threw the residual from 4e-4 to 5e-2, h = 1/2 brought it back, and the
-        recovery to h = 1 repeated it (200 iterations); and below 1e-4 a 2-cycle
-        8e-6 <-> 1.1e-5 at h = 1 went on unchecked. Taking the bad step back ends both.
+        Relaxation (eq. 2.20): ``h`` is halved for the next step when the relative residual
+        grows by more than ``relax_tol``, or (below that level, where eq. 2.20 never acts) by
+        the relative margin ``relax_rel``; a step that multiplies the residual by more than
+        ``relax_back`` is taken back (restart from the last accepted iterate along the same
+        predicted direction with ``h / 2``, no new linear solve). ``h`` doubles again after
+        ``relax_recover`` successive decreases. Measured on the cyclic demo at l_p = 10 mm
+        (seed 0): no contact changed status (open/closed, stick/slip) in the unconverged
+        equilibria; the residual cycled with a fixed status - below 1e-4 a 2-cycle
+        8e-6 <-> 1.1e-5 at h = 1 went on unchecked for 200 iterations, and a full step on
+        sliver contacts between nearly parallel crack faces (S_r x7.5 in one step) threw
+        the residual from 4e-4 to 5e-2. Unconverged equilibria 24 -> 10 (12 with every
+        growing step taken back, which also changed E_mu: rejected). An equilibrium without
+        a new smallest residual for ``stall_iter`` iterations stops (not converged).
         """
         free = self.free()
         h = 1.0
