@@ -79,6 +79,14 @@ def global_stiffness(
 
 
 @numba.njit(cache=True)
+def axial_strain(X: np.ndarray, u: np.ndarray, i: int, j: int) -> float:
+    """Signed axial strain of the beam axis i -> j for the displacements ``u`` (n, 3)."""
+    dx = X[j, 0] - X[i, 0]
+    dy = X[j, 1] - X[i, 1]
+    return ((u[j, 0] - u[i, 0]) * dx + (u[j, 1] - u[i, 1]) * dy) / (dx * dx + dy * dy)
+
+
+@numba.njit(cache=True)
 def criterion(
     X: np.ndarray,
     u: np.ndarray,
@@ -97,10 +105,7 @@ def criterion(
     for b in range(nb):
         i = bi[b]
         j = bj[b]
-        dx = X[j, 0] - X[i, 0]
-        dy = X[j, 1] - X[i, 1]
-        L2 = dx * dx + dy * dy
-        eps = ((u[j, 0] - u[i, 0]) * dx + (u[j, 1] - u[i, 1]) * dy) / L2
+        eps = axial_strain(X, u, i, j)
         P[b] = (1.0 + nu_c) * eps / eps_cr[b] + abs(u[i, 2] - u[j, 2]) / theta_cr[b]
     return P
 
@@ -133,11 +138,8 @@ def first_crossing(
             continue
         i = bi[b]
         j = bj[b]
-        dx = X[j, 0] - X[i, 0]
-        dy = X[j, 1] - X[i, 1]
-        L2 = dx * dx + dy * dy
-        e0 = ((ua[j, 0] - ua[i, 0]) * dx + (ua[j, 1] - ua[i, 1]) * dy) / L2
-        e1 = ((ub[j, 0] - ub[i, 0]) * dx + (ub[j, 1] - ub[i, 1]) * dy) / L2
+        e0 = axial_strain(X, ua, i, j)
+        e1 = axial_strain(X, ub, i, j)
         t0 = ua[i, 2] - ua[j, 2]
         t1 = ub[i, 2] - ub[j, 2]
         a0 = (1.0 + nu_c) * e0 / eps_cr[b]

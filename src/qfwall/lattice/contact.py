@@ -232,6 +232,18 @@ def narrow_phase(X, u, verts, nverts, pi, pj, area_tol):
 
 
 @numba.njit(cache=True)
+def _lever_vector(v6, dx, dy, rix, riy, rjx, rjy):
+    """``v6 = (d, r_i x d, -d, -r_j x d)``: a vector d acting at the contact point, on the
+    dofs (u_i, v_i, theta_i, u_j, v_j, theta_j) with lever arms r = C - x."""
+    v6[0] = dx
+    v6[1] = dy
+    v6[2] = rix * dy - riy * dx
+    v6[3] = -dx
+    v6[4] = -dy
+    v6[5] = -(rjx * dy - rjy * dx)
+
+
+@numba.njit(cache=True)
 def _pair_force(X, u, du, i, j, S, Lc, nx_, ny_, cx, cy, lc, ut0, dus0, E, mu, f6, mode=-1):
     """Force of one contact on the dofs (i, j) into ``f6``; returns (F_n, F_t, u_t, du_s).
 
@@ -264,12 +276,7 @@ def _pair_force(X, u, du, i, j, S, Lc, nx_, ny_, cx, cy, lc, ut0, dus0, E, mu, f
         dus = dus0
     fx = -Fn * nx_ - Ft * tx
     fy = -Fn * ny_ - Ft * ty
-    f6[0] = fx
-    f6[1] = fy
-    f6[2] = rix * fy - riy * fx
-    f6[3] = -fx
-    f6[4] = -fy
-    f6[5] = -(rjx * fy - rjy * fx)
+    _lever_vector(f6, fx, fy, rix, riy, rjx, rjy)
     return Fn, Ft, ut, dus
 
 
@@ -394,12 +401,7 @@ def predictor_matrices(nrm, Lc, lc, C, xi, xj, E, tfac):
                 dx = -nrm[q, 1]
                 dy = nrm[q, 0]
                 k = kt * tfac[q]
-            b[0] = dx
-            b[1] = dy
-            b[2] = rix * dy - riy * dx
-            b[3] = -dx
-            b[4] = -dy
-            b[5] = -(rjx * dy - rjy * dx)
+            _lever_vector(b, dx, dy, rix, riy, rjx, rjy)
             for a in range(6):
                 for c in range(6):
                     out[q, a, c] += k * b[a] * b[c]
