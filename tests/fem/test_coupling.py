@@ -6,27 +6,18 @@ import dolfinx
 import numpy as np
 import pytest
 from mpi4py import MPI
+from one_hex_case import A_BAR, L_BAR, E, F, one_hex_case
 
-from qfwall.cases.run import build_driver, resolve_case
+from qfwall.cases.run import build_driver
 from qfwall.fem.coupling import Coupling, PointSprings
 
-E, L_BAR, A_BAR, K, F = 30e9, 0.2, 0.04 * 0.04, 5e8, 2.0e3  # N/m per spring, N total
+K = 5e8  # N/m per spring
 
 
 def _case(extra: dict | None = None) -> dict:
     """One hexahedron, rollers on xmin/ymin/zmin, a traction F/A on xmax (force control)."""
-    return resolve_case({
-        "mesh": {"kind": "box", "length": [L_BAR, 0.04, 0.04], "size": 0.2},
-        "materials": {"m": {"E": E, "nu": 0.2, "elastic": True, "B0": 1e-3}},
-        "dirichlet": [{"boundary": "xmin", "components": [0]},
-                      {"boundary": "ymin", "components": [1]},
-                      {"boundary": "zmin", "components": [2]}],
-        "tractions": [{"boundary": "xmax", "traction": [F / A_BAR, 0.0, 0.0]}],
-        "monitors": [{"name": "u_end", "point": [L_BAR, 0.04, 0.04]}],
-        "loading": {"history": [0.0, 1.0], "increment": 0.5, "reaction_boundary": "xmin"},
-        "output": {"fields": False, "png": False},
-        **(extra or {}),
-    })
+    return one_hex_case([{"boundary": "xmax", "traction": [F / A_BAR, 0.0, 0.0]}], [0.0, 1.0],
+                        extra=extra)
 
 
 CORNERS = [[L_BAR, y, z] for y in (0.0, 0.04) for z in (0.0, 0.04)]

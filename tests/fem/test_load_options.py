@@ -3,28 +3,17 @@
 from __future__ import annotations
 
 import pytest
+from one_hex_case import A_BAR, L_BAR, E, F, one_hex_case
 
 from qfwall.cases.config import CaseError
-from qfwall.cases.run import build_driver, resolve_case
-
-E, L_BAR, A_BAR, F = 30e9, 0.2, 0.04 * 0.04, 2.0e3
+from qfwall.cases.run import build_driver
 
 
 def _case(tractions: list[dict], history: list[float], monitors: list[dict] | None = None,
           control: str = "load") -> dict:
     """One elastic hexahedron, rollers on xmin/ymin/zmin, tractions on xmax."""
-    return resolve_case({
-        "mesh": {"kind": "box", "length": [L_BAR, 0.04, 0.04], "size": 0.2},
-        "materials": {"m": {"E": E, "nu": 0.2, "elastic": True, "B0": 1e-3}},
-        "dirichlet": [{"boundary": "xmin", "components": [0]},
-                      {"boundary": "ymin", "components": [1]},
-                      {"boundary": "zmin", "components": [2]}],
-        "tractions": tractions,
-        "monitors": [{"name": "u_end", "point": [L_BAR, 0.04, 0.04]}] + (monitors or []),
-        "loading": {"history": history, "increment": 0.5, "reaction_boundary": "xmin",
-                    "control": control, "monitor": "u_end" if control == "indirect" else ""},
-        "output": {"fields": False, "png": False},
-    })
+    return one_hex_case(tractions, history, monitors,
+                        {"control": control, "monitor": "u_end" if control == "indirect" else ""})
 
 
 def _rows(case):
