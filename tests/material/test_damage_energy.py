@@ -175,7 +175,7 @@ def test_package_cache_stamp(tmp_path):
     edit of an inlined helper (spectral.py) recompiles the kernel (numba's own per-file stamp
     did not)."""
     assert jitcache.INSTALLED
-    loc = kernel.update._cache._impl.locator
+    loc = kernel._update._cache._impl.locator
     assert getattr(type(loc), "_qfwall_package_stamp", False)
     assert loc.get_source_stamp() == ("qfwall.material", jitcache.package_stamp())
     # end to end on a copy of the package: unchanged -> cache hit, spectral.py edited -> miss

@@ -338,19 +338,8 @@ def _point(p, eps_all, sn, pr, sig, K, snew, eps, st, e2, ep, dD, tmp, sm, dk, e
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def update(eps, state_n, props, sig, tangent, state_new, status, delta_D=DELTA_D) -> int:
-    """Update ``n`` points (continuum spec §1-§4).
-
-    eps (n,6) total strain at end of step, Mandel; state_n (n,NSTATE) committed state (read
-    only); props (n,NPROPS) per-point properties (layout.P_*); outputs: sig (n,6) Mandel stress,
-    tangent (n,6,6) consistent tangent in Mandel, tangent[p,i,j] = dsig_i/deps_j (row-major,
-    non-symmetric), state_new (n,NSTATE) trial state, status (n,) int32 (layout.OK/FAILED).
-    ``delta_D``: damage increment above which the step's ``int Y dD`` is integrated along its
-    strain path (default ``damage_energy.DELTA_D``; ``inf``: one trapezoid per step, the
-    spec's first-order formula). Only ``w_D`` depends on it.
-    Returns the number of failed points. A failed point (non-finite input or result) gets NaN
-    stress and tangent and ``state_new = state_n``: never NaN without FAILED.
-    """
+def _update(eps, state_n, props, sig, tangent, state_new, status, delta_D):  # pragma: no cover
+    """Compiled body of :func:`update` (``delta_D`` always a runtime float: one specialisation)."""
     n = eps.shape[0]
     e_l = np.empty(6)
     st = np.empty(6)
@@ -387,3 +376,22 @@ def update(eps, state_n, props, sig, tangent, state_new, status, delta_D=DELTA_D
             for c in range(state_n.shape[1]):
                 state_new[p, c] = state_n[p, c]
     return nfail
+
+
+def update(eps, state_n, props, sig, tangent, state_new, status, delta_D: float = DELTA_D) -> int:
+    """Update ``n`` points (continuum spec §1-§4).
+
+    eps (n,6) total strain at end of step, Mandel; state_n (n,NSTATE) committed state (read
+    only); props (n,NPROPS) per-point properties (layout.P_*); outputs: sig (n,6) Mandel stress,
+    tangent (n,6,6) consistent tangent in Mandel, tangent[p,i,j] = dsig_i/deps_j (row-major,
+    non-symmetric), state_new (n,NSTATE) trial state, status (n,) int32 (layout.OK/FAILED).
+    ``delta_D``: damage increment above which the step's ``int Y dD`` is integrated along its
+    strain path (default ``damage_energy.DELTA_D``; ``inf``: one trapezoid per step, the
+    spec's first-order formula). Only ``w_D`` depends on it.
+    Returns the number of failed points. A failed point (non-finite input or result) gets NaN
+    stress and tangent and ``state_new = state_n``: never NaN without FAILED.
+    """
+    # A Python wrapper, not a default argument of the jitted function: an omitted argument
+    # compiles a second specialisation with delta_D a constant, and under fastmath its
+    # tangent can differ from the runtime-float one in the last bits.
+    return _update(eps, state_n, props, sig, tangent, state_new, status, float(delta_D))
