@@ -425,9 +425,15 @@ class ContactSet:
         return self.ci * n + self.cj
 
     def element_matrices(self, E: float, x: np.ndarray):
-        """(dofs (k, 6), predictor matrices (k, 6, 6)); ``x`` current centres (n, 2)."""
+        """(dofs (k, 6), predictor matrices (k, 6, 6)); ``x`` current centres (n, 2).
+
+        The consistent linearisation set by the solver (``ke``, or ``jacobian``: a callable
+        evaluated once, when a predictor solve needs it) takes precedence over the springs
+        of eq. 2.16-2.18."""
         d = np.arange(3)
         dofs = np.hstack((3 * self.ci[:, None] + d, 3 * self.cj[:, None] + d))
+        if getattr(self, "ke", None) is None and getattr(self, "jacobian", None) is not None:
+            self.ke = self.jacobian()
         if getattr(self, "ke", None) is not None:  # consistent linearisation (Solver)
             return dofs, self.ke
         tfac = getattr(self, "tfac", None)
@@ -435,8 +441,6 @@ class ContactSet:
             tfac = np.ones(len(self.ci))
         ke = predictor_matrices(self.nrm, self.Lc, self.lc, self.C, x[self.ci], x[self.cj], E,
                                 tfac)
-        d = np.arange(3)
-        dofs = np.hstack((3 * self.ci[:, None] + d, 3 * self.cj[:, None] + d))
         return dofs, ke
 
     def matrix(self, E: float, ndof: int, x: np.ndarray) -> sp.csr_matrix:

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import time
 
+import numba
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -66,6 +68,7 @@ class LowRankSolver:
         self.U_vals = np.zeros((self.max_rank, 6))
         self.Z = np.empty((len(free_idx), self.max_rank))
         self.c = np.zeros(self.max_rank)
+        self._cap = None  # LU of the capacitance matrix for the current m
         self.n_factor += 1
         self.t_factor += time.perf_counter() - t0
 
@@ -90,7 +93,18 @@ class LowRankSolver:
         self.U_vals[sl] = V.T
         self.c[sl] = c
         self.m += k
+        self._cap = None
         return True
+
+    def _capacitance(self):
+        """LU of ``I + C U^T Z`` (m x m), computed once per set of removed beams (it was
+        rebuilt at every solve: 3.4 s of 52 s on the 2500-particle tension test)."""
+        if self._cap is None:
+            m = self.m
+            Z, rows, vals, c = self.Z[:, :m], self.U_rows[:m], self.U_vals[:m], self.c[:m]
+            UtZ = np.einsum("ak,akm->am", vals, Z[rows])
+            self._cap = sla.lu_factor(np.eye(m) + c[:, None] * UtZ, check_finite=False)
+        return self._cap
 
     def solve(self, r_free: np.ndarray) -> np.ndarray:
         """``K^{-1} r`` on the free dofs; ``r_free`` (nf,) or (nf, k)."""
@@ -98,12 +112,11 @@ class LowRankSolver:
         m = self.m
         if m == 0:
             return y
-        Z, rows, vals, c = self.Z[:, :m], self.U_rows[:m], self.U_vals[:m], self.c[:m]
-        UtZ = np.einsum("ak,akm->am", vals, Z[rows])
+        rows, vals, c = self.U_rows[:m], self.U_vals[:m], self.c[:m]
         Uty = np.einsum("ak,ak...->a...", vals, y[rows])
-        w = np.linalg.solve(np.eye(m) + c[:, None] * UtZ, c.reshape((m,) + (1,) * (y.ndim - 1))
-                            * Uty)
-        return y - Z @ w
+        w = sla.lu_solve(self._capacitance(), c.reshape((m,) + (1,) * (y.ndim - 1)) * Uty,
+                         check_finite=False)
+        return y - self.Z[:, :m] @ w
 
 
 def gmres(matvec, psolve, b: np.ndarray, rtol: float, maxit: int):
@@ -148,9 +161,30 @@ def gmres(matvec, psolve, b: np.ndarray, rtol: float, maxit: int):
     return None, maxit
 
 
+@numba.njit(cache=True)
+def element_matvec(dofs: np.ndarray, ke: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+    """``out += sum_e P_e ke_e P_e^T x`` over element matrices ``ke`` (k, 6, 6) on ``dofs``
+    (k, 6): the contact part of the matrix-vector product without assembling it."""
+    for q in range(len(dofs)):
+        for a in range(6):
+            acc = 0.0
+            for b in range(6):
+                acc += ke[q, a, b] * x[dofs[q, b]]
+            out[dofs[q, a]] += acc
+
+
+def element_matrix(dofs: np.ndarray, ke: np.ndarray, ndof: int) -> sp.csr_matrix:
+    """Assembled ``sum_e P_e ke_e P_e^T`` (ndof, ndof)."""
+    rows = np.repeat(dofs, 6, axis=1).ravel()
+    cols = np.tile(dofs, (1, 6)).ravel()
+    return sp.csr_matrix((ke.ravel(), (rows, cols)), shape=(ndof, ndof))
+
+
 class ContactSolver:
     """``(K + K_c) x = r`` on the free dofs: GMRES preconditioned by a frozen base.
 
+    ``K_c`` is given by its element matrices (contact dofs, 6 x 6 blocks): GMRES applies it
+    by :func:`element_matvec` and assembles ``K + K_c`` only to refactorize the base.
     The base (:class:`LowRankSolver`) holds ``K + K_c`` at its last factorization and is
     updated exactly for beams removed since (:meth:`remove_beam`); refactorized when GMRES
     needs more than ``maxit`` iterations or the free-dof set changes. Replaces the session-1
@@ -172,21 +206,26 @@ class ContactSolver:
     def invalidate(self) -> None:
         self.valid = False
 
-    def solve(self, A: sp.csr_matrix, idx: np.ndarray, r_free: np.ndarray) -> np.ndarray:
-        """``A`` (ndof, ndof) current matrix ``K + K_c``; ``idx`` free dofs; returns x (nf,)."""
-        full = np.zeros(A.shape[0])
+    def solve(self, K: sp.csr_matrix, cdofs: np.ndarray, cke: np.ndarray, idx: np.ndarray,
+              r_free: np.ndarray, rtol: float | None = None) -> np.ndarray:
+        """``(K + K_c) x = r`` with ``K_c`` from the element matrices ``cke`` on ``cdofs``;
+        ``idx`` free dofs; GMRES to ``rtol`` (default ``self.rtol``); returns x (nf,)."""
+        full = np.zeros(K.shape[0])
+        rtol = self.rtol if rtol is None else rtol
 
         def matvec(x):
             full[idx] = x
-            return (A @ full)[idx]
+            out = K @ full
+            element_matvec(cdofs, cke, full, out)
+            return out[idx]
 
         self.n_solve += 1
         for attempt in range(2):
             if not self.valid or attempt or len(idx) != len(self.base.idx) \
                     or np.any(idx != self.base.idx):
-                self.base.refactor(A, idx)
+                self.base.refactor(K + element_matrix(cdofs, cke, K.shape[0]), idx)
                 self.valid = True
-            x, it = gmres(matvec, self.base.solve, r_free, self.rtol, self.maxit)
+            x, it = gmres(matvec, self.base.solve, r_free, rtol, self.maxit)
             self.n_iter += it
             if x is not None:
                 return x

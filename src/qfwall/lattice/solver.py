@@ -97,6 +97,8 @@ class SolverOptions:
     max_removals: int = 1_000_000
     event_driven: bool = True
     predictor: str = "consistent"
+    gmres_rtol: float = 1e-4
+    gmres_forcing: float = 0.5
 
 
 COLUMNS = (
@@ -187,14 +189,24 @@ class Solver(EventDriven):
         """Beams that exclude contact between their particles (intact, stiffness > 0)."""
         return self.net.intact & (self.net.scale > 0)
 
-    def _solve(self, r: np.ndarray, free: np.ndarray, u: np.ndarray, cs: ContactSet | None):
-        """Predictor solve ``K~ du = r`` on the free dofs (lattice + contact predictor)."""
+    def _solve(self, r: np.ndarray, free: np.ndarray, u: np.ndarray, cs: ContactSet | None,
+               res: float = 0.0):
+        """Predictor solve ``K~ du = r`` on the free dofs (lattice + contact predictor).
+
+        With contacts the solve is iterative (GMRES); its relative tolerance is the
+        inexact-Newton forcing term ``clip(gmres_forcing tol / res, gmres_rtol, 0.1)``: a
+        step has to reduce the residual by ``tol / res`` at most to converge, so a linear
+        solve far more accurate than that is wasted (the equilibrium test is unchanged).
+        """
         t0 = time.perf_counter()
         idx = np.flatnonzero(free)
         if cs is not None and len(cs):
             xc = self.L.centres + u.reshape(-1, 3)[:, :2]
-            K = self._K + cs.matrix(self.mat.E_bar, self.ndof, xc)
-            x = self.cls.solve(K, idx, r[idx])
+            dofs, ke = cs.element_matrices(self.mat.E_bar, xc)
+            rtol = self.opt.gmres_rtol
+            if res > 0.0:
+                rtol = min(max(self.opt.gmres_forcing * self.opt.tol / res, rtol), 0.1)
+            x = self.cls.solve(self._K, dofs, ke, idx, r[idx], rtol)
         else:
             ls = self.ls
             if ls.lu is None or self._refactor or len(idx) != len(ls.idx):
@@ -222,12 +234,13 @@ class Solver(EventDriven):
         # slipping contacts: no tangential stiffness in the predictor (their F_t = mu F_n)
         cs.tfac = np.where(np.abs(Ft) >= self.mat.mu * Fn * (1 - 1e-9), self.opt.slip_kt, 1.0)
         if self.opt.predictor == "consistent" and len(cs):
+            # evaluated only if a predictor solve follows (not at the converged iterate)
             h = 1e-8 * self.L.l_p
-            cs.ke = contact_jacobians(self.L.centres, u.reshape(-1, 3), du, self.L.verts,
-                                      self.L.nverts, cs.ci, cs.cj, cs.lc, ut0, dus0,
-                                      self.mat.E_bar, self.mat.mu, h, h / self.L.l_p,
-                                      self.detector.area_tol,
-                                      _status(Ft, dus, dus0) if self.opt.frozen_status else None)
+            status = _status(Ft, dus, dus0) if self.opt.frozen_status else None
+            cs.jacobian = lambda: contact_jacobians(
+                self.L.centres, u.reshape(-1, 3), du, self.L.verts, self.L.nverts, cs.ci,
+                cs.cj, cs.lc, ut0, dus0, self.mat.E_bar, self.mat.mu, h, h / self.L.l_p,
+                self.detector.area_tol, status)
         self._fc_norm = float(np.linalg.norm(fc))
         self.timers["contact"] += time.perf_counter() - t0
         # fc is the force exerted ON the particles: it enters the internal forces with "-"
@@ -299,7 +312,7 @@ class Solver(EventDriven):
                     if n_down >= self.opt.relax_recover and h < 1.0:
                         h = min(2.0 * h, 1.0)
                         n_down = 0
-            idx, x = self._solve(r, free, u, trial[0] if trial is not None else None)
+            idx, x = self._solve(r, free, u, trial[0] if trial is not None else None, res)
             acc = (u, res, idx, x)
             u = u.copy()
             u[idx] += h * x

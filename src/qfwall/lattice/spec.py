@@ -123,6 +123,9 @@ DOCS = {
         "max_removals": "stop breaking beams after this many (safety)",
         "predictor": "contact stiffness in the predictor: 'consistent' (central differences of"
                      " the contact law) or 'secant' (eq. 2.16-2.18 springs)",
+        "gmres_rtol": "contact solves: smallest relative tolerance of GMRES (inner solve)",
+        "gmres_forcing": "contact solves: GMRES tolerance = clip(gmres_forcing tol / residual, "
+                         "gmres_rtol, 0.1) (inexact Newton; 0 = always gmres_rtol)",
         "event_driven": "without active contact, jump to the load where the next beam reaches"
                         " P = 1 (exact saw-tooth; false: equilibrium at every increment end)",
     },
@@ -177,5 +180,9 @@ def validate(spec: TestSpec) -> None:
     need(len(ld.path) >= 2, "loading.path", ld.path, "needs at least two points")
     need(s.l_p > 0, "specimen.l_p", s.l_p, "must be > 0")
     need(spec.solver.tol > 0, "solver.tol", spec.solver.tol, "must be > 0")
+    need(0 < spec.solver.gmres_rtol < 1, "solver.gmres_rtol", spec.solver.gmres_rtol,
+         "must be in (0, 1)")
+    need(spec.solver.gmres_forcing >= 0, "solver.gmres_forcing", spec.solver.gmres_forcing,
+         "must be >= 0")
     need(spec.solver.predictor in ("consistent", "secant"), "solver.predictor",
          spec.solver.predictor, "valid values are 'consistent', 'secant'")
