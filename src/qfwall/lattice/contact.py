@@ -98,14 +98,18 @@ def broad_phase(Xc: np.ndarray, radius: np.ndarray, active: np.ndarray, cell: fl
 
 
 @numba.njit(cache=True)
-def _placed(X, u, verts, nverts, i, out):
+def _placed(X, u, verts, nverts, i, o, out):
+    """Vertices of particle ``i`` at ``u``, relative to the current centre of particle ``o``
+    (a local frame: see :func:`_geometry`)."""
     c = np.cos(u[i, 2])
     s = np.sin(u[i, 2])
+    ox = (X[i, 0] - X[o, 0]) + (u[i, 0] - u[o, 0])
+    oy = (X[i, 1] - X[o, 1]) + (u[i, 1] - u[o, 1])
     for k in range(nverts[i]):
         vx = verts[i, k, 0]
         vy = verts[i, k, 1]
-        out[k, 0] = X[i, 0] + u[i, 0] + c * vx - s * vy
-        out[k, 1] = X[i, 1] + u[i, 1] + s * vx + c * vy
+        out[k, 0] = ox + c * vx - s * vy
+        out[k, 1] = oy + s * vx + c * vy
     return nverts[i]
 
 
@@ -155,26 +159,39 @@ def clip_convex(P: np.ndarray, nP: int, Q: np.ndarray, nQ: int, out: np.ndarray)
 @numba.njit(cache=True)
 def _geometry(X, u, verts, nverts, i, j, P, Q, R):
     """Intersection of the placed polygons i, j: (S_r, L_c, n_x, n_y, C_x, C_y); S_r = 0
-    if they do not overlap. ``n`` is normal to the longest segment, oriented from i to j."""
-    nP = _placed(X, u, verts, nverts, i, P)
-    nQ = _placed(X, u, verts, nverts, j, Q)
+    if they do not overlap. ``n`` is normal to the longest segment, oriented from i to j.
+
+    Computed in a frame centred on particle i (and the area relative to the first vertex
+    of the intersection): with absolute coordinates (~0.1 m) the shoelace sum of a
+    2e-3 m particle's overlap carried a roundoff of ~5e-18 m^2, i.e. ~1e-4 N of normal
+    force with E = 46 GPa - measured on seed 100 of the 2500-particle tension test, where
+    it was the whole residual (1e-4 N on the contact particles, 2e-6 N elsewhere) of the
+    equilibria stuck at 5e-7 .. 1e-6 after the specimen separated. Local coordinates
+    (~l_p) bring it to ~1e-21 m^2."""
+    nP = _placed(X, u, verts, nverts, i, i, P)
+    nQ = _placed(X, u, verts, nverts, j, i, Q)
     nr = clip_convex(P, nP, Q, nQ, R)
     if nr < 3:
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    x0 = R[0, 0]
+    y0 = R[0, 1]
     a = 0.0
     cx = 0.0
     cy = 0.0
-    for v in range(nr):
-        w = (v + 1) % nr
-        cr = R[v, 0] * R[w, 1] - R[w, 0] * R[v, 1]
+    for v in range(1, nr - 1):
+        ax_ = R[v, 0] - x0
+        ay_ = R[v, 1] - y0
+        bx_ = R[v + 1, 0] - x0
+        by_ = R[v + 1, 1] - y0
+        cr = ax_ * by_ - bx_ * ay_
         a += cr
-        cx += (R[v, 0] + R[w, 0]) * cr
-        cy += (R[v, 1] + R[w, 1]) * cr
+        cx += (ax_ + bx_) * cr
+        cy += (ay_ + by_) * cr
     a *= 0.5
     if a <= 0.0:
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    cx /= 6.0 * a
-    cy /= 6.0 * a
+    cx = cx / (6.0 * a) + x0
+    cy = cy / (6.0 * a) + y0
     best = -1.0
     dx = 0.0
     dy = 0.0
@@ -190,14 +207,12 @@ def _geometry(X, u, verts, nverts, i, j, P, Q, R):
     L = np.sqrt(best)
     nx_ = -dy / L
     ny_ = dx / L
-    xi = X[i, 0] + u[i, 0]
-    yi = X[i, 1] + u[i, 1]
-    xj = X[j, 0] + u[j, 0]
-    yj = X[j, 1] + u[j, 1]
-    if (xj - xi) * nx_ + (yj - yi) * ny_ < 0.0:
+    xj = (X[j, 0] - X[i, 0]) + (u[j, 0] - u[i, 0])  # centre of j in the frame of i
+    yj = (X[j, 1] - X[i, 1]) + (u[j, 1] - u[i, 1])
+    if xj * nx_ + yj * ny_ < 0.0:
         nx_ = -nx_
         ny_ = -ny_
-    return a, L, nx_, ny_, cx, cy
+    return a, L, nx_, ny_, cx + (X[i, 0] + u[i, 0]), cy + (X[i, 1] + u[i, 1])
 
 
 @numba.njit(cache=True)
