@@ -2,10 +2,92 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import shapely
 
-from qfwall.lattice.contact import ContactSet, broad_phase, narrow_phase
+from qfwall.lattice.contact import _BUF, ContactSet, _geometry, _placed, broad_phase
+
+
+@numba.njit(cache=True)
+def _sat_gap(P, nP, Q, nQ) -> float:
+    """Largest gap between the convex CCW polygons P, Q along their edge normals
+    (separating axis); a lower bound of their distance, <= 0 when they touch or overlap."""
+    best = -np.inf
+    for side in range(2):
+        A, nA, B, nB = (P, nP, Q, nQ) if side == 0 else (Q, nQ, P, nP)
+        for e in range(nA):
+            ax = A[e, 0]
+            ay = A[e, 1]
+            ex = A[(e + 1) % nA, 0] - ax
+            ey = A[(e + 1) % nA, 1] - ay
+            le = np.sqrt(ex * ex + ey * ey)
+            if le == 0.0:
+                continue
+            nx_ = ey / le  # outward normal of a CCW polygon
+            ny_ = -ex / le
+            g = np.inf
+            for k in range(nB):
+                g = min(g, (B[k, 0] - ax) * nx_ + (B[k, 1] - ay) * ny_)
+            best = max(best, g)
+    return best
+
+
+@numba.njit(cache=True)
+def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, use, gap, u_gap, area_tol):
+    """:func:`qfwall.lattice.contact.narrow_phase` over the candidates ``use`` (bool mask),
+    skipping the pairs that provably stay apart.
+
+    For a pair found apart, ``gap[q]`` stores a lower bound of the distance of the two
+    polygons (:func:`_sat_gap`) and ``u_gap[q]`` the dofs of i and j at that moment. The
+    distance can shrink by at most the motion of each polygon relative to the other,
+    ``|dt_i - dt_j| + |dth_i| R_i + |dth_j| R_j`` (R: bounding radius); while that is
+    below ``gap[q]`` the pair is not clipped (same result, measured: ~2000 candidate pairs
+    against ~160 contacts per call on the 2500-particle tension test). Updates ``gap`` and
+    ``u_gap`` in place; returns (candidate index, S_r, L_c, n, C) of the overlapping pairs.
+    """
+    m = len(pi)
+    keep = np.empty(m, np.int64)
+    S = np.empty(m)
+    Lc = np.empty(m)
+    nrm = np.empty((m, 2))
+    C = np.empty((m, 2))
+    P = np.empty((_BUF, 2))
+    Q = np.empty((_BUF, 2))
+    R = np.empty((_BUF, 2))
+    k = 0
+    for q in range(m):
+        if not use[q]:
+            continue
+        i = pi[q]
+        j = pj[q]
+        if gap[q] > 0.0:
+            dx = (u[i, 0] - u_gap[q, 0]) - (u[j, 0] - u_gap[q, 3])
+            dy = (u[i, 1] - u_gap[q, 1]) - (u[j, 1] - u_gap[q, 4])
+            move = (np.sqrt(dx * dx + dy * dy) + abs(u[i, 2] - u_gap[q, 2]) * radius[i]
+                    + abs(u[j, 2] - u_gap[q, 5]) * radius[j])
+            if move < gap[q]:
+                continue
+        a, L, nx_, ny_, cx, cy = _geometry(X, u, verts, nverts, i, j, P, Q, R)
+        if a <= area_tol:
+            nP = _placed(X, u, verts, nverts, i, i, P)
+            nQ = _placed(X, u, verts, nverts, j, i, Q)
+            g = _sat_gap(P, nP, Q, nQ)
+            gap[q] = g if g > 0.0 else 0.0
+            for c in range(3):
+                u_gap[q, c] = u[i, c]
+                u_gap[q, 3 + c] = u[j, c]
+            continue
+        gap[q] = 0.0
+        keep[k] = q
+        S[k] = a
+        Lc[k] = L
+        nrm[k, 0] = nx_
+        nrm[k, 1] = ny_
+        C[k, 0] = cx
+        C[k, 1] = cy
+        k += 1
+    return keep[:k], S[:k], Lc[:k], nrm[:k], C[:k]
 
 
 class ContactDetector:
@@ -48,6 +130,8 @@ class ContactDetector:
         pos = np.minimum(np.searchsorted(self.beam_keys, keys), max(len(self.beam_keys) - 1, 0))
         hit = (self.beam_keys[pos] == keys) if len(self.beam_keys) else np.zeros(len(keys), bool)
         self.beam = np.where(hit, pos, -1)
+        self.gap = np.zeros(len(self.pi))  # distance lower bounds (narrow_phase_cached)
+        self.u_gap = np.zeros((len(self.pi), 6))
         self.u_ref = u.copy()
         self.n_builds += 1
 
@@ -63,13 +147,12 @@ class ContactDetector:
         if not self._valid(u, active):
             self._build(u, active)
         b = self.beam
-        free = active[self.pi] & active[self.pj]
-        free &= (b < 0) | ~bonded[np.maximum(b, 0)]
-        pi, pj = self.pi[free], self.pj[free]
-        keep, S, Lc, nrm, C = narrow_phase(
-            self.X, u, self.verts, self.nverts, pi, pj, self.area_tol
-        )
-        ci, cj = pi[keep], pj[keep]
+        use = active[self.pi] & active[self.pj]
+        use &= (b < 0) | ~bonded[np.maximum(b, 0)]
+        keep, S, Lc, nrm, C = narrow_phase_cached(
+            self.X, u, self.verts, self.nverts, self.radius, self.pi, self.pj, use, self.gap,
+            self.u_gap, self.area_tol)
+        ci, cj = self.pi[keep], self.pj[keep]
         lc = 2.0 / (1.0 / self.D[ci] + 1.0 / self.D[cj])
         # effective area S_r - S_tol: the normal force E S / l_c then starts from 0 at the
         # detection threshold instead of jumping by E S_tol / l_c (that jump made touching
