@@ -26,15 +26,13 @@ class EventDriven:
         t0 = time.perf_counter()
         free = self.free()
         idx = np.flatnonzero(free)
-        if self.ls.lu is None or self._refactor or len(idx) != len(self.ls.idx):
-            self.ls.refactor(self._K, idx)
-            self._refactor = False
+        ls = self._lattice_solver(idx)
         nch = self.pb.path.shape[1]
         U = np.zeros((self.ndof, nch))
         U[self.fixed_index] = self.R
         used = np.flatnonzero(np.any(self.pb.path != 0.0, axis=0))
         rhs = self.pb.F[idx][:, used] - (self._K @ U[:, used])[idx]
-        U[np.ix_(idx, used)] = self.ls.solve(rhs)
+        U[np.ix_(idx, used)] = ls.solve(rhs)
         self._U, self._U_version = U, self.version
         self.timers["solve"] += time.perf_counter() - t0
         return U

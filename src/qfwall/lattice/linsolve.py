@@ -74,24 +74,34 @@ class LowRankSolver:
 
     def remove_beam(self, dofs: np.ndarray, ke: np.ndarray) -> bool:
         """Record the removal of a beam (global dofs, element matrix); False = refactor needed."""
-        V, c = _lowrank(ke, -1.0)
-        p = self.pos[dofs]
-        V = np.where((p >= 0)[:, None], V, 0.0)
-        nz = np.abs(V).sum(axis=0) > 0
-        V, c = V[:, nz], c[nz]
-        k = len(c)
+        return self.remove_beams([(dofs, ke)])
+
+    def remove_beams(self, beams: list) -> bool:
+        """Record the removal of beams ``[(dofs, ke), ...]`` (one multi-RHS solve for all);
+        False = refactor needed (nothing recorded)."""
+        cols = []
+        for dofs, ke in beams:
+            V, c = _lowrank(ke, -1.0)
+            p = self.pos[dofs]
+            V = np.where((p >= 0)[:, None], V, 0.0)
+            nz = np.abs(V).sum(axis=0) > 0
+            if nz.any():
+                cols.append((np.where(p >= 0, p, 0), V[:, nz], c[nz]))
+        k = sum(len(c) for _, _, c in cols)
         if k == 0:
             return True
         if self.m + k > self.max_rank:
             return False
-        rows = np.where(p >= 0, p, 0)
         U = np.zeros((len(self.idx), k))
-        np.add.at(U, rows, V)
-        sl = slice(self.m, self.m + k)
-        self.Z[:, sl] = self.lu.solve(U)
-        self.U_rows[sl] = rows[None, :]
-        self.U_vals[sl] = V.T
-        self.c[sl] = c
+        a = 0
+        for rows, V, c in cols:
+            sl = slice(self.m + a, self.m + a + len(c))
+            np.add.at(U[:, a:a + len(c)], rows, V)
+            self.U_rows[sl] = rows[None, :]
+            self.U_vals[sl] = V.T
+            self.c[sl] = c
+            a += len(c)
+        self.Z[:, self.m:self.m + k] = self.lu.solve(U)
         self.m += k
         self._cap = None
         return True

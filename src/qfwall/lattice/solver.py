@@ -97,7 +97,7 @@ class SolverOptions:
     max_removals: int = 1_000_000
     event_driven: bool = True
     predictor: str = "consistent"
-    gmres_rtol: float = 1e-4
+    gmres_rtol: float = 3e-3
     gmres_forcing: float = 0.5
 
 
@@ -158,6 +158,7 @@ class Solver(EventDriven):
         self.cls = ContactSolver()  # lattice + contacts
         self.direct_below = 3000  # dofs: below, refactorize after each removal
         self._refactor = True
+        self._ls_pending: list = []  # beam removals not yet recorded in self.ls
         self._K = self.net.matrix()
         # committed contact history (sorted keys)
         self.c_keys = np.zeros(0, np.int64)
@@ -197,6 +198,9 @@ class Solver(EventDriven):
         inexact-Newton forcing term ``clip(gmres_forcing tol / res, gmres_rtol, 0.1)``: a
         step has to reduce the residual by ``tol / res`` at most to converge, so a linear
         solve far more accurate than that is wasted (the equilibrium test is unchanged).
+        Measured on the 2500-particle tension test (seed 0): gmres_rtol 1e-4 / 1e-3 / 3e-3 /
+        1e-2: 33.7 / 31.0 / 29.7 / 29.9 s CPU, 4314 / 4388 / 4531 / 4741 predictor
+        iterations, 227 / 172 / 151 / 127 refactorizations (fewer GMRES failures).
         """
         t0 = time.perf_counter()
         idx = np.flatnonzero(free)
@@ -208,13 +212,21 @@ class Solver(EventDriven):
                 rtol = min(max(self.opt.gmres_forcing * self.opt.tol / res, rtol), 0.1)
             x = self.cls.solve(self._K, dofs, ke, idx, r[idx], rtol)
         else:
-            ls = self.ls
-            if ls.lu is None or self._refactor or len(idx) != len(ls.idx):
-                ls.refactor(self._K, idx)
-                self._refactor = False
-            x = ls.solve(r[idx])
+            x = self._lattice_solver(idx).solve(r[idx])
         self.timers["solve"] += time.perf_counter() - t0
         return idx, x
+
+    def _lattice_solver(self, idx: np.ndarray) -> LowRankSolver:
+        """The lattice-only solver, up to date: refactorized if needed, else the beams
+        removed since its last use recorded in one batch (while contacts are active it is
+        not used and the removals wait, saving one 3-column solve per removal)."""
+        ls = self.ls
+        if ls.lu is None or self._refactor or len(idx) != len(ls.idx) \
+                or (self._ls_pending and not ls.remove_beams(self._ls_pending)):
+            ls.refactor(self._K, idx)
+            self._refactor = False
+        self._ls_pending = []
+        return ls
 
     def _forces(self, u: np.ndarray, u_commit: np.ndarray):
         """Internal forces (beams + contacts) and the contact trial state at ``u``."""
@@ -346,7 +358,7 @@ class Solver(EventDriven):
             self.cls.invalidate()
         else:
             if not self._refactor:
-                self._refactor = not self.ls.remove_beam(self.net.dofs[b], ke)
+                self._ls_pending.append((self.net.dofs[b], ke))
             self.cls.remove_beam(self.net.dofs[b], ke)
 
     def _remove_groups(self) -> None:
