@@ -89,7 +89,11 @@ def main() -> None:
               f"{a.campaign} realizations on {a.workers} workers: {wall:.1f} s wall; "
               f"extrapolated 200 realizations: {200 * wall / a.campaign / 60:.1f} min "
               f"(goal <= 60 min); load average {os.getloadavg()[0]:.1f}")
-        for k in ("cpu", "not_converged", "iterations"):
+        cpu = np.array([p["cpu"] for p in c.per_realization])
+        print(f"  CPU per realization: mean {cpu.mean():.1f} s, max {cpu.max():.1f} s; "
+              f"200 realizations at the mean CPU on {a.workers} cores: "
+              f"{200 * cpu.mean() / a.workers / 60:.1f} min")
+        for k in ("cpu", "not_converged", "iterations", "gmres_iterations"):
             print(f"  {k} per realization: "
                   + ", ".join(f"{p[k]:.4g}" for p in c.per_realization))
         for k in ("E", "nu", "E_E0", "E_F0", "peak"):

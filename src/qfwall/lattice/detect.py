@@ -34,6 +34,18 @@ def _sat_gap(P, nP, Q, nQ) -> float:
 
 
 @numba.njit(cache=True)
+def _max_move(u, u_ref, radius, active) -> float:
+    """Largest vertex motion bound ``|dt| + |dtheta| R`` of the active particles."""
+    best = 0.0
+    for i in range(len(u)):
+        if active[i]:
+            dx = u[i, 0] - u_ref[i, 0]
+            dy = u[i, 1] - u_ref[i, 1]
+            best = max(best, np.sqrt(dx * dx + dy * dy) + abs(u[i, 2] - u_ref[i, 2]) * radius[i])
+    return best
+
+
+@numba.njit(cache=True)
 def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, use, gap, u_gap, area_tol):
     """:func:`qfwall.lattice.contact.narrow_phase` over the candidates ``use`` (bool mask),
     skipping the pairs that provably stay apart.
@@ -138,9 +150,7 @@ class ContactDetector:
     def _valid(self, u: np.ndarray, active: np.ndarray) -> bool:
         if self.u_ref is None:
             return False
-        d = u - self.u_ref
-        move = np.hypot(d[:, 0], d[:, 1]) + np.abs(d[:, 2]) * self.radius
-        return float(np.max(np.where(active, move, 0.0), initial=0.0)) < 0.5 * self.skin
+        return _max_move(u, self.u_ref, self.radius, active) < 0.5 * self.skin
 
     def detect(self, u: np.ndarray, active: np.ndarray, bonded: np.ndarray) -> ContactSet:
         """Contacts at ``u`` (n, 3); ``bonded`` (nb,) bool: beams that exclude contact."""
