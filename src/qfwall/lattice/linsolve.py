@@ -13,8 +13,20 @@ for the contacts.
   ``K + K_c`` and ``K_c`` (consistent contact linearisation) changes at every
   predictor iteration. A :class:`LowRankSolver` whose base is ``K + K_c`` frozen at one
   iteration (then updated exactly for the beams removed since) preconditions GMRES on the
-  current matrix: the contacts change little between iterations and steps, so GMRES needs
-  1-3 iterations; the base is refactorized when it needs more than ``maxit``.
+  current matrix; the base is refactorized when GMRES needs more than ``maxit``. Measured
+  on the 2500-particle tension test (seed 0, session 3): a base refactorized at the
+  previous iteration needs as many GMRES iterations (4.7 at GMRES tolerance 1e-4) as an
+  old one - the mismatch comes from a few contacts per iteration (mostly slivers,
+  S_r < 1e-4 l_p^2) whose linearisation changes by > 10 %, not from a slow drift. A
+  Woodbury correction for those contacts was estimated and not built: it needs ~5 new
+  columns ``K0^{-1} e_d`` per solve (1.8 new particles per solve against the base), as
+  many triangular solves as the GMRES iterations it would save.
+
+Triangular solves of SuperLU (0.78 ms for 7100 dofs, 0.65 M entries in L + U) are the
+floor per iteration: measured and rejected for that matrix - COLAMD / MMD_ATA orderings
+(1.1-1.2 M entries), a geometric nested dissection (0.96 M), ``spilu`` (drop 1e-5: 6
+GMRES iterations on the exact matrix), float32 factors (residual 3e-2), the ``relax`` and
+``panel_size`` options (no change).
 """
 
 from __future__ import annotations

@@ -41,7 +41,14 @@ consecutive equilibrium states; ``E_F`` by Rinaldi & Lai (eq. 3.1) between the s
 
 Linear solves (:mod:`qfwall.lattice.linsolve`): ``LowRankSolver`` (one LU of the lattice
 matrix, beam removals as rank-3 Woodbury updates) without contact; ``ContactSolver``
-(GMRES preconditioned by a frozen LU of lattice + contacts) with contacts.
+(GMRES preconditioned by a frozen LU of lattice + contacts, contacts applied element by
+element, inexact-Newton tolerance, see :meth:`Solver._solve`) with contacts.
+
+Where the time goes (2500-particle tension to eps = 3e-3, seed 0, quiet machine, session
+3): 1498 increments with contacts, 2378 equilibria, ~4500 predictor iterations, ~14000
+GMRES iterations = SuperLU triangular solves (~0.78 ms each: ~11 s), ~150 refactorizations
+(18 ms: ~2.7 s), sparse products ~2.7 s, contact linearisation (central differences)
+~2.6 s, detection ~2 s; 30 s CPU in all (52 s at the start of session 3).
 """
 
 from __future__ import annotations
