@@ -106,6 +106,7 @@ class SolverOptions:
     predictor: str = "consistent"
     gmres_rtol: float = 3e-3
     gmres_forcing: float = 0.5
+    gmres_maxit: int = 5
 
 
 COLUMNS = (
@@ -162,7 +163,7 @@ class Solver(EventDriven):
         self.broken: list[int] = []  # beam indices in the order they broke
         self.version = 0
         self.ls = LowRankSolver()  # lattice matrix (no contact)
-        self.cls = ContactSolver()  # lattice + contacts
+        self.cls = ContactSolver(maxit=self.opt.gmres_maxit)  # lattice + contacts
         self.direct_below = 3000  # dofs: below, refactorize after each removal
         self._refactor = True
         self._ls_pending: list = []  # beam removals not yet recorded in self.ls
@@ -207,7 +208,11 @@ class Solver(EventDriven):
         solve far more accurate than that is wasted (the equilibrium test is unchanged).
         Measured on the 2500-particle tension test (seed 0): gmres_rtol 1e-4 / 1e-3 / 3e-3 /
         1e-2: 33.7 / 31.0 / 29.7 / 29.9 s CPU, 4314 / 4388 / 4531 / 4741 predictor
-        iterations, 227 / 172 / 151 / 127 refactorizations (fewer GMRES failures).
+        iterations, 227 / 172 / 151 / 127 refactorizations (fewer GMRES failures). A
+        failed GMRES (more than ``gmres_maxit`` iterations) refactorizes the base: at
+        gmres_rtol 3e-3, gmres_maxit 3 / 4 / 5 / 8 / 12 gave 31.0 / 30.3 / 29.6 / 32.0 /
+        31.9 s CPU (458 / 332 / 265 / 151 / 86 refactorizations; 3 left one equilibrium
+        unconverged).
         """
         t0 = time.perf_counter()
         idx = np.flatnonzero(free)

@@ -126,6 +126,8 @@ DOCS = {
         "gmres_rtol": "contact solves: smallest relative tolerance of GMRES (inner solve)",
         "gmres_forcing": "contact solves: GMRES tolerance = clip(gmres_forcing tol / residual, "
                          "gmres_rtol, 0.1) (inexact Newton; 0 = always gmres_rtol)",
+        "gmres_maxit": "contact solves: GMRES iterations before the preconditioner (a frozen "
+                       "factorization) is refactorized",
         "event_driven": "without active contact, jump to the load where the next beam reaches"
                         " P = 1 (exact saw-tooth; false: equilibrium at every increment end)",
     },
@@ -184,5 +186,7 @@ def validate(spec: TestSpec) -> None:
          "must be in (0, 1)")
     need(spec.solver.gmres_forcing >= 0, "solver.gmres_forcing", spec.solver.gmres_forcing,
          "must be >= 0")
+    need(spec.solver.gmres_maxit >= 1, "solver.gmres_maxit", spec.solver.gmres_maxit,
+         "must be >= 1")
     need(spec.solver.predictor in ("consistent", "secant"), "solver.predictor",
          spec.solver.predictor, "valid values are 'consistent', 'secant'")
