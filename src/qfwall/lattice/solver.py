@@ -106,7 +106,7 @@ class SolverOptions:
     predictor: str = "consistent"
     gmres_rtol: float = 3e-3
     gmres_forcing: float = 0.5
-    gmres_maxit: int = 5
+    gmres_maxit: int = 8
 
 
 COLUMNS = (
@@ -212,7 +212,9 @@ class Solver(EventDriven):
         failed GMRES (more than ``gmres_maxit`` iterations) refactorizes the base: at
         gmres_rtol 3e-3, gmres_maxit 3 / 4 / 5 / 8 / 12 gave 31.0 / 30.3 / 29.6 / 32.0 /
         31.9 s CPU (458 / 332 / 265 / 151 / 86 refactorizations; 3 left one equilibrium
-        unconverged).
+        unconverged), but 5 instead of 8 made the cyclic demo (l_p = 5 mm) slower, 56 s
+        against 52 s (984 against 567 refactorizations), and the 4-realization campaign
+        37.0 s against 34.4 s per realization (CPU times on a shared machine, +-3 s): 8 kept.
         """
         t0 = time.perf_counter()
         idx = np.flatnonzero(free)
