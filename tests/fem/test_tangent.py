@@ -79,3 +79,56 @@ def test_bad_tangent_names_the_key():
 
     with pytest.raises(CaseError, match="solver.tangent"):
         bar_case(["solver.tangent=newton"])
+
+
+def _law_props(n: int, floor: float) -> np.ndarray:
+    props = np.zeros((n, L.NPROPS))
+    props[:, L.P_E], props[:, L.P_NU], props[:, L.P_EPS0] = 30e9, 0.2, 1e-4
+    props[:, L.P_B0], props[:, L.P_ALPHA0], props[:, L.P_DMAX] = 5e-4, 6.5, 0.9999
+    props[:, L.P_FORMULATION], props[:, L.P_CLOSURE] = 0.0, 1.0
+    props[:, L.P_CLOSURE_FLOOR] = floor
+    return props
+
+
+@pytest.mark.parametrize("floor", [0.0, 1.0])
+def test_secant_bulk_is_the_closing_crack_slope(floor):
+    """secant_bulk = closure: for a crack closing within the step (fixed D, friction off)
+    the secant bulk modulus is the law's own volumetric slope 1.K.1/9 (eq. 4.66-4.70,
+    incremental sig_f with theta of the trial strain), stiffer than the theta-only one;
+    for an opening crack it stays 1 - D + theta D; shear is 1 - D + theta D in both."""
+    from qfwall.material.kernel import update
+
+    props = _law_props(1, floor)
+    one = np.array([1.0, 1, 1, 0, 0, 0])
+
+    def kernel(eps, state):
+        sig, tan, new = np.empty((1, 6)), np.empty((1, 6, 6)), np.empty((1, L.NSTATE))
+        st = np.zeros(1, dtype=np.int32)
+        update(eps[None], state, props, sig, tan, new, st)
+        assert st[0] == L.OK
+        return tan[0], new
+
+    # crack opened in uniaxial tension to 5 eps0, unloaded to 4, then volumetric steps
+    state = np.zeros((1, L.NSTATE))
+    for e in np.linspace(0.0, 5e-4, 21)[1:]:
+        _, state = kernel(np.array([e, 0, 0, 0, 0, 0]), state)
+    _, state = kernel(np.array([4e-4, 0, 0, 0, 0, 0]), state)  # partial unloading
+    assert 0.5 < state[0, L.D] < 0.9999
+    checked = 0
+    for d_tr in (-1.5e-4, -7.5e-5, 3e-5):  # closing a lot, closing, opening (D constant)
+        eps = np.array([4e-4, 0, 0, 0, 0, 0]) + d_tr / 3.0 * one
+        K_t, trial = kernel(eps, state)
+        assert trial[0, L.D] == state[0, L.D]
+        K_s = secant_of_trial(trial, props, state)[0]
+        K_theta = secant_of_trial(trial, props)[0]
+        bulk_t, bulk_s, bulk_th = (one @ M @ one / 9.0 for M in (K_t, K_s, K_theta))
+        np.testing.assert_allclose(K_s[3:, 3:], K_theta[3:, 3:], rtol=1e-14)  # shear
+        np.testing.assert_allclose(K_s, K_s.T)
+        if d_tr < 0:
+            assert bulk_s == pytest.approx(bulk_t, rel=1e-9)
+            K0 = 30e9 / (3 * (1 - 2 * 0.2)) * (1.0 - trial[0, L.D])  # matrix part (1 - D) K
+            assert bulk_s - K0 > 1.5 * (bulk_th - K0)  # the crack part: stiffer than theta
+            checked += 1
+        else:
+            assert bulk_s == pytest.approx(bulk_th, rel=1e-14)
+    assert checked == 2

@@ -11,6 +11,13 @@ the damage-evolution terms (``sig~ (x) dD``) are left out on purpose: ``C_s`` is
 positive definite for ``D < 1``, so the iteration ``C_s du = -R`` cannot flip-flop between
 loading and unloading the way the consistent (indefinite) tangent does under force control;
 it converges linearly to the same equilibrium (the residual is the exact one).
+
+Closing cracks (``secant_bulk = "closure"``, the default): the crack stress is incremental,
+so its volumetric slope is ``3K (theta + (x - x_n) dtheta/dx)`` (``x = tr eps_f``), up to ~5x
+``theta`` where a crack closes within the step; the bulk factor then takes that slope
+(:func:`_closure_bulk`), the shear factor stays ``1 - D + theta D``. Measured on the wall
+(h = 0.15): with ``theta`` alone ``I - C_s^-1 K`` had eigenvalues down to -3.9 at the crack
+snaps, so the fixed point needed 60-130 iterations there.
 """
 
 from __future__ import annotations
@@ -19,60 +26,86 @@ import numba
 import numpy as np
 
 from qfwall.material import layout as L
+from qfwall.material.kernel import closure_floor_of, theta_of_state
 
 TANGENTS = ("consistent", "secant", "auto")
+#: bulk factor of the secant matrix: theta (1 - D + theta D) or the closing-crack slope
+SECANT_BULK = ("closure", "theta")
 
 
 @numba.njit(cache=True)
-def secant_tangent(trial, props, theta, tangent):  # pragma: no cover - numba
-    """``tangent[p] = (1 - D + theta D) C(E, nu)`` (Mandel, isotropic) for every point."""
-    for p in range(trial.shape[0]):
-        E = props[p, L.P_E]
-        nu = props[p, L.P_NU]
-        D = trial[p, L.D]
-        f = 1.0 - D + theta[p] * D
-        lam = f * E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
-        two_g = f * E / (1.0 + nu)
+def isotropic_tangent(lam, mu, tangent):  # pragma: no cover - numba
+    """``tangent[p] = lam 1 (x) 1 + 2 mu I`` (Mandel) for every point."""
+    for p in range(lam.shape[0]):
         for i in range(6):
             for j in range(6):
-                tangent[p, i, j] = ((two_g if i == j else 0.0)
-                                    + (lam if (i < 3 and j < 3) else 0.0))
+                tangent[p, i, j] = ((2.0 * mu[p] if i == j else 0.0)
+                                    + (lam[p] if (i < 3 and j < 3) else 0.0))
 
 
 @numba.njit(cache=True)
-def secant_lame(trial, props, theta, elastic, lam, mu):  # pragma: no cover - numba
-    """Lame coefficients of ``(1 - D + theta D) C(E, nu)`` per point (elastic points: f = 1),
-    for the scalar-coefficient secant form of :class:`qfwall.fem.system.System`."""
+def _closure_bulk(trial, state, props, theta, p):  # pragma: no cover - numba
+    """Bulk factor ``theta + max(0, (x - x_n) dtheta/dx)`` of the closing crack of point p.
+
+    The crack stress is incremental, ``sig_f = sig_f_n + theta C (eps_f - eps_f_n)``
+    (eq. 4.66-4.67), with ``theta`` of the trial ``x = tr eps_f`` (eq. 4.70). Its volumetric
+    slope is ``3K (theta + (x - x_n) dtheta/dx)``, ``dtheta/dx = -theta (1 - theta) alpha0 / r``
+    (0 when ``r = x``: a new maximum fixes the ratio): for a closing crack (``x < x_n``) the
+    second term stiffens it, up to several times ``theta``. The secant matrix keeps the
+    larger of the two (never softer than ``theta``: symmetric positive definite)."""
+    th = theta[p]
+    x = trial[p, L.EPS_F.start] + trial[p, L.EPS_F.start + 1] + trial[p, L.EPS_F.start + 2]
+    x_n = state[p, L.EPS_F.start] + state[p, L.EPS_F.start + 1] + state[p, L.EPS_F.start + 2]
+    r = max(trial[p, L.I_MAX], closure_floor_of(props, p) * props[p, L.P_EPS0])
+    if r == x or r <= 0.0:
+        return th
+    extra = (x - x_n) * (-th * (1.0 - th) * props[p, L.P_ALPHA0] / r)
+    return th + max(extra, 0.0)
+
+
+@numba.njit(cache=True)
+def secant_lame(trial, state, props, theta, elastic, closure_bulk, lam, mu):  # pragma: no cover
+    """Lame coefficients of the secant operator per point (elastic points: the elastic ones),
+    for the scalar-coefficient secant form of :class:`qfwall.fem.system.System`:
+    shear ``mu = (1 - D + theta D) G``; bulk ``K (1 - D + theta_K D)`` with ``theta_K = theta``
+    or, with ``closure_bulk``, the closing-crack slope of :func:`_closure_bulk`;
+    ``lam = K_s - 2 mu / 3``."""
     for p in range(trial.shape[0]):
         E = props[p, L.P_E]
         nu = props[p, L.P_NU]
-        f = 1.0
+        fG = 1.0
+        fK = 1.0
         if not elastic[p]:
             D = trial[p, L.D]
-            f = 1.0 - D + theta[p] * D
-        lam[p] = f * E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
-        mu[p] = f * E / (2.0 * (1.0 + nu))
+            fG = 1.0 - D + theta[p] * D
+            fK = fG
+            if closure_bulk and props[p, L.P_CLOSURE] != 0.0 and D > 0.0:
+                fK = 1.0 - D + _closure_bulk(trial, state, props, theta, p) * D
+        mu[p] = fG * E / (2.0 * (1.0 + nu))
+        lam[p] = fK * E / (3.0 * (1.0 - 2.0 * nu)) - 2.0 * mu[p] / 3.0
 
 
 def secant_lame_of_trial(trial: np.ndarray, props: np.ndarray, elastic: np.ndarray,
-                         lam: np.ndarray, mu: np.ndarray) -> None:
-    """Fill ``lam``, ``mu`` (points,) with the secant Lame coefficients of the trial states."""
-    from qfwall.material.kernel import theta_of_state
-
+                         lam: np.ndarray, mu: np.ndarray,
+                         state: np.ndarray | None = None) -> None:
+    """Fill ``lam``, ``mu`` (points,) with the secant Lame coefficients of the trial states;
+    with the committed ``state`` of the step, the closing-crack bulk factor is used."""
     theta = np.zeros(trial.shape[0])
     theta_of_state(trial, props, theta)
     theta[elastic] = 0.0
-    secant_lame(trial, props, theta, elastic, lam, mu)
+    secant_lame(trial, trial if state is None else state, props, theta, elastic,
+                state is not None, lam, mu)
 
 
-def secant_of_trial(trial: np.ndarray, props: np.ndarray) -> np.ndarray:
-    """Secant tangents (points, 6, 6) of trial states ``trial`` with ``props``."""
-    from qfwall.material.kernel import theta_of_state
-
-    theta = np.zeros(trial.shape[0])
-    theta_of_state(trial, props, theta)
-    out = np.empty((trial.shape[0], 6, 6))
-    secant_tangent(trial, props, theta, out)
+def secant_of_trial(trial: np.ndarray, props: np.ndarray,
+                    state: np.ndarray | None = None) -> np.ndarray:
+    """Secant tangents (points, 6, 6) of trial states ``trial`` with ``props`` (the same
+    operator as :func:`secant_lame_of_trial`, all points damageable)."""
+    n = trial.shape[0]
+    lam, mu = np.empty(n), np.empty(n)
+    secant_lame_of_trial(trial, props, np.zeros(n, dtype=np.bool_), lam, mu, state)
+    out = np.empty((n, 6, 6))
+    isotropic_tangent(lam, mu, out)
     return out
 
 

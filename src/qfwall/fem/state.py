@@ -142,6 +142,8 @@ class QuadratureState:
         #: "consistent" (the kernel's tangent) or "secant" (:mod:`qfwall.fem.secant`) on
         #: the damage points; set by the Newton before each :meth:`update`
         self.tangent = "consistent"
+        #: secant bulk factor, :data:`qfwall.fem.secant.SECANT_BULK` (set by the Newton)
+        self.secant_bulk = "closure"
 
     @property
     def kernel(self) -> Callable:
@@ -182,7 +184,8 @@ class QuadratureState:
             from qfwall.fem.secant import secant_of_trial
 
             dm = self.idx_dm
-            self.tan_pts[dm] = secant_of_trial(self.trial[dm], self.props[dm])
+            committed = self.state[dm] if self.secant_bulk == "closure" else None
+            self.tan_pts[dm] = secant_of_trial(self.trial[dm], self.props[dm], committed)
         failed = int(np.count_nonzero(self.status != L.OK))
         finite = np.isfinite(self.sig_pts).all() and np.isfinite(self.tan_pts).all()
         if failed == 0 and not finite:

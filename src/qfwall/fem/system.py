@@ -216,7 +216,8 @@ class System:
 
         q = self.q
         lam, mu = np.empty(q.n), np.empty(q.n)
-        secant_lame_of_trial(q.trial, q.props, q.elastic, lam, mu)
+        secant_lame_of_trial(q.trial, q.props, q.elastic, lam, mu,
+                             q.state if q.secant_bulk == "closure" else None)
         self._lam_q.x.array[q.qdofs] = lam
         self._mu_q.x.array[q.qdofs] = mu
 
