@@ -196,3 +196,29 @@ def test_load_targets_through_a_snap_back():
     u = np.array([r["u_end"] for r in d.rows])
     k = int(np.argmax(l1))
     assert u[k + 1:].min() < 0.8 * u[k] and np.all(np.diff(c1) > 0)
+
+
+def test_load_first_follows_the_same_curve_through_the_peak(plain_indirect):
+    """loading.load_first: steps under load control until that fails near the peak, then the
+    monitor takes over past the limit point: every converged state lies on the plain
+    indirect curve (same equilibria, other parametrisation), the peak is passed and most
+    pre-peak steps are load-controlled (the monitor is only a result there)."""
+    c0, l0 = _curve(plain_indirect)
+    k = int(np.argmax(l0))
+    peak = l0[k]
+    d = run_case(_force_bar(["loading.targets=load", "loading.history=[0.0, 10.0]",
+                             "loading.load_first=true", "loading.load_increment=0.05",
+                             "loading.increment=1e-6", "loading.max_increment=4e-6",
+                             "loading.stop_fraction=0.05", "solver.tangent=auto"]), None)
+    c, lam = _curve(d)
+    assert lam.max() == pytest.approx(peak, rel=2e-2)
+    assert d.limit_points and lam[-1] < 0.5 * peak  # past the peak, down the softening branch
+    pre = c <= c0[k]
+    ref = np.interp(c[pre], c0[: k + 1], l0[: k + 1])
+    # (1 % of the peak: linear interpolation of the reference across its curved top)
+    np.testing.assert_allclose(lam[pre], ref, rtol=0, atol=1e-2 * peak)
+    post = ~pre & (c <= c0[-1])
+    ref = np.interp(c[post], c0[k:], l0[k:])
+    np.testing.assert_allclose(lam[post], ref, rtol=0, atol=1e-2 * peak)
+    # load-controlled first steps: lambda exactly 0.05, then + 1.5 x 0.05 (grow after fast steps)
+    assert lam[1] == 0.05 and lam[2] == pytest.approx(0.125, rel=1e-12)

@@ -184,3 +184,33 @@ def test_bad_options_name_the_key():
         LinearSolver(MPI.COMM_WORLD, mumps_blr=2.0)
     with pytest.raises(ValueError, match="solver.anderson_depth = 0"):
         Anderson(0, MPI.COMM_WORLD, np.ones(3, dtype=bool))
+
+
+def test_stall_window_gives_up_a_diverging_step_early():
+    """solver.stall_window: the plain secant fixed point past the peak of the bar under
+    displacement control diverges (rate 1 - K_t/K_s > 1, test_tangent); with a window of 5
+    the attempt is abandoned after 2 x 5 iterations instead of the 400-iteration cap, and
+    a converging step is never cut (same curve as without the window before the peak)."""
+    from qfwall.fem.newton import Newton
+
+    case = bar_case(FAST + ["solver.tangent=secant", "solver.secant_max_iterations=400",
+                            "solver.rtol=1e-9", "loading.max_steps=12", "loading.max_cuts=1",
+                            "loading.max_damage_increment=0.0", "solver.stall_window=5"])
+    d = build_driver(case, None)
+    attempts = []
+    step0 = Newton.step
+
+    def step(self, *a, **k):
+        res = step0(self, *a, **k)
+        attempts.append(res)
+        return res
+
+    d.newton.step = step.__get__(d.newton)
+    try:
+        d.run()
+    except Exception:
+        pass  # the secant cannot pass the peak under displacement control: a cut run
+    failed = [r for r in attempts if not r.converged]
+    assert failed and all("stagnation" in r.reason for r in failed)
+    assert all(r.iterations <= 40 for r in failed)
+    assert sum(r.converged for r in attempts) >= 3

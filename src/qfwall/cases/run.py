@@ -125,6 +125,12 @@ SCHEMA = {
                         "is beyond a limit point): follow = go on along the descending branch, "
                         "next = end the segment there, stop = end the run", str,
                         choices=("follow", "next", "stop")),
+        "load_first": Key(False, "targets = load: solve each step under load control first "
+                          "(load-factor increment load_increment, grown after fast steps, "
+                          "halved after failures), under indirect control of the monitor only "
+                          "when that fails (limit points) and past a limit point", bool),
+        "load_increment": Key(0.0, "load_first: first load-factor increment of a segment "
+                              "(0 = 2 % of the segment's range)", float, check=non_negative),
         "limit_drop": Key(0.1, "targets = load: drop of the load factor below the segment's "
                           "extreme, as a fraction of the segment's range, that makes the level "
                           "unreachable (at_limit)", float, check=in_range(0.0, 1.0, True, False)),
@@ -179,11 +185,24 @@ SCHEMA = {
         "anderson_patience": Key(10, "Anderson: plain secant for the rest of the step after "
                                  "this many iterations without a new lowest residual; 0 = never",
                                  int, check=non_negative),
+        "anderson_restart": Key(True, "Anderson: forget the history when an iteration did not "
+                                "lower the residual (false: keep it, so an unstable mode of the "
+                                "fixed point can be cancelled)", bool),
+        "anderson_reset_on_refactor": Key(True, "Anderson: forget the history when the secant "
+                                          "matrix is re-factorised", bool),
         "secant_refactor_rate": Key(0.0, "secant: also re-factorise when an iteration with old "
                                     "factors reduced the residual by less than this factor; "
                                     "0 = off", float, check=in_range(0.0, 1.0)),
         "secant_cholesky": Key(True, "factorise the symmetric secant matrix as LDL^T (MUMPS) "
                                "instead of LU", bool),
+        "secant_bulk": Key("closure", "bulk factor of the secant matrix: closure (the slope "
+                           "3K (theta + (x - x_n) dtheta/dx) of a crack closing within the step, "
+                           "never below theta) or theta (1 - D + theta D, as the shear)", str,
+                           choices=("closure", "theta")),
+        "stall_window": Key(0, "secant: cut the step early when the residual's mean rate over "
+                            "the last N iterations predicts the tolerance is not reached within "
+                            "secant_max_iterations (checked from iteration 2N; 0 = off)", int,
+                            check=non_negative),
         "mumps_ordering": Key("auto", "MUMPS ordering (ICNTL(7))", str,
                               choices=("auto", "metis", "pord", "scotch", "amd", "amf", "qamd")),
         "mumps_blr": Key(0.0, "MUMPS block low-rank dropping tolerance (CNTL(7), e.g. 1e-8; "
@@ -300,7 +319,9 @@ def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
         secant_refactor=sc["secant_refactor"], acceleration=sc["acceleration"],
         anderson_depth=sc["anderson_depth"], anderson_patience=sc["anderson_patience"],
         secant_refactor_rate=sc["secant_refactor_rate"],
-        secant_cholesky=sc["secant_cholesky"]))
+        secant_cholesky=sc["secant_cholesky"], secant_bulk=sc["secant_bulk"],
+        stall_window=sc["stall_window"], anderson_restart=sc["anderson_restart"],
+        anderson_reset_on_refactor=sc["anderson_reset_on_refactor"]))
     log(f"qfwall run: {ncells} cells, {problem.V.dofmap.index_map.size_global * tdim} dofs, "
         f"{problem.state.nq} points/cell, {comm.size} rank(s), solver {sc['linear']}")
     return Driver(problem, newton, case["loading"], case["output"], out, log)

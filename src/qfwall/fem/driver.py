@@ -25,6 +25,14 @@ the way), and load control is tried again within 2 % of the segment's range. Whe
 ``lambda`` falls below its extreme of the segment by ``limit_drop`` x the segment's range,
 the vertex is taken as unreachable: ``at_limit = "stop"`` ends the run, ``"next"`` ends the
 segment there (e.g. unload), ``"follow"`` goes on along the descending branch.
+
+``load_first`` (with load-level targets): each step is first tried under load control,
+``lambda + dlam`` toward the level (``dlam`` starts at ``load_increment``, grows by ``grow``
+after fast steps, halves after a failure), and only when that fails under indirect control
+of the monitor as above; past a limit point of the segment the monitor alone controls.
+Measured on the wall (h = 0.10, 1.55 MN): the monitor-controlled secant iteration stagnated
+where load-controlled steps converged in 1-4 iterations (crack snaps the monitor u9 - u10
+hardly sees), so the experiment's own control comes first.
 """
 
 from __future__ import annotations
@@ -271,6 +279,10 @@ class Driver:
         mdir = direction * self.s
         slope = sg["slope"]
         pred = lam + slope * mdir * inc if slope is not None else None
+        first = self._load_first(sg, lam, end, direction, snap)
+        if first is not None:
+            return first[0], self._value(self.p.monitors[self.lc["monitor"]], self._u()), \
+                first[1], inc
         if pred is None or (pred - end) * direction < 0:
             ctrl.target = cval + mdir * inc
             res = newton.step(lam, ctrl)
@@ -307,6 +319,40 @@ class Driver:
         if res.converged and (res.lam - end) * direction >= 0:  # crossed again
             res.converged, res.reason = False, "crossed the load level again"
         return res, ctrl.target, False, new_inc
+
+    # --- load control first ---------------------------------------------------------------
+    def _load_first(self, sg: dict, lam: float, end: float, direction: float,
+                    snap) -> tuple | None:
+        """``loading.load_first``: the step under load control, ``lambda + dlam`` toward the
+        level (``dlam`` grows after fast steps, halves after a failure); ``(result, last)``
+        when it converges, else ``None`` (the monitor-controlled attempt follows). Skipped
+        past a limit point of the segment, where the load factor cannot grow."""
+        lc = self.lc
+        if not lc.get("load_first", False) or sg["in_limit"]:
+            return None
+        if sg.get("dlam_load") is None:
+            sg["dlam_load"] = lc.get("load_increment") or 0.02 * abs(end - sg["lam0"])
+        dl = sg["dlam_load"]
+        if dl < 1e-3 * abs(end - sg["lam0"]):
+            return None  # load control keeps failing here: the monitor takes over
+        target = lam + direction * dl
+        last = (target - end) * direction >= -1e-12 * max(abs(end), dl)
+        if last:
+            target = end
+        res = self.newton.step(target, None)
+        cap = lc["max_damage_increment"]
+        if res.converged and cap and self._damage_increment() > cap:
+            res.converged = False  # e.g. snapped through the peak to a broken state
+            res.reason = f"damage increment > loading.max_damage_increment {cap}"
+        if res.converged:
+            if res.iterations <= lc["fast_iterations"]:
+                sg["dlam_load"] = dl * lc["grow"]
+            return res, last
+        self._revert(snap)
+        sg["dlam_load"] = dl / 2.0
+        self.log(f"load control to lambda {target:.6g} failed ({res.reason}, {res.iterations} "
+                 f"iterations): monitor control; load increment {dl:.4g} -> {dl / 2:.4g}")
+        return None
 
     def _track_limit(self, sg: dict, step: int, lam0: float, c0: float, lam: float,
                      cval: float, direction: float) -> str:

@@ -70,6 +70,12 @@ class NewtonOptions:
     anderson_patience: int = 10
     #: factorise the (symmetric) secant matrix as LDL^T (MUMPS Cholesky) instead of LU
     secant_cholesky: bool = True
+    #: bulk factor of the secant matrix: "closure" (closing-crack slope) or "theta"
+    #: (:mod:`qfwall.fem.secant`)
+    secant_bulk: str = "closure"
+    #: secant: give the step up early (cut) when the residual's mean rate over the last this
+    #: many iterations predicts that the tolerance is not reached within the cap (0 = off)
+    stall_window: int = 0
 
 
 @dataclass
@@ -122,6 +128,8 @@ class Newton:
         if opt.tangent not in ("consistent", "secant", "auto"):
             raise ValueError(f"solver.tangent = {opt.tangent!r}: valid are consistent, secant, "
                              "auto")
+        if opt.secant_bulk not in ("closure", "theta"):
+            raise ValueError(f"solver.secant_bulk = {opt.secant_bulk!r}: valid are closure, theta")
         if opt.acceleration not in ACCELERATIONS:
             raise ValueError(f"solver.acceleration = {opt.acceleration!r}: valid are "
                              f"{', '.join(ACCELERATIONS)}")
@@ -138,6 +146,7 @@ class Newton:
         while it < max_it:
             it += 1
             s.q.tangent = "secant" if secant else "consistent"
+            s.q.secant_bulk = opt.secant_bulk
             if self.fail_hook is not None and self.fail_hook(it):
                 return StepResult(False, it, lam, res, "forced failure (test hook)")
             if self._update_state():
@@ -163,14 +172,21 @@ class Newton:
             if not np.isfinite(rnorm):
                 return StepResult(False, it, lam, res, "non-finite residual")
             xD = s.bc_increment(lam)
-            # after one solve the constraints hold by construction (linear in the unknowns)
-            first_ok = control is None and s.norm(xD.array_r) == 0.0
-            if (it > 0 or first_ok) and rnorm <= max(opt.rtol * scale, opt.atol):
+            # at least one solve per step: a load increment below the tolerance is still
+            # applied (no drift of lambda away from the reaction over many small steps)
+            if it > 0 and rnorm <= max(opt.rtol * scale, opt.atol):
                 self.last_residual = r.copy()
                 self.history.append(res)
                 return StepResult(True, it, lam, res)
             if it == max_it:
                 break
+            w = opt.stall_window
+            if secant and w and it >= 2 * w:
+                rate = (rnorm / res[-1 - w]) ** (1.0 / w)
+                tol = max(opt.rtol * scale, opt.atol)
+                if rate >= 1.0 or it + np.log(tol / rnorm) / np.log(rate) > max_it:
+                    return StepResult(False, it, lam, res,
+                                      f"stagnation (rate {rate:.3f} over {w} iterations)")
             if opt.tangent == "auto" and not secant and stalls >= opt.auto_switch:
                 secant, self.switched = True, True
                 max_it = max(max_it, it + opt.secant_max_iterations)
