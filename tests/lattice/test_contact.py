@@ -106,6 +106,34 @@ def test_tangent_at_the_slip_limit_is_the_slip_branch():
     assert np.abs(free[:, 1] - col).max() > 0.1 * scale
 
 
+def test_jacobian_matches_finite_differences_of_the_contact_law():
+    """Rotated, sheared overlap in stick: every column of the linearisation (those of
+    particle 1's translations come from translation invariance) against independent
+    central differences of narrow phase + contact forces."""
+    X = np.array([[0.0, 0.0], [0.0019, 0.0003]])
+    u = np.array([[0.0, 0.0, 0.05], [0.0, 0.0, -0.03]])
+    du = np.array([[0.0, 2e-6, 0.0], [0.0, 0.0, 0.0]])
+    verts, nv = _verts(2)
+    E, mu, lc = 46e9, 10.0, 0.002  # mu large: stick, the law is smooth here
+
+    def force(uu, dd):
+        _, (f, *_) = _contact(X, uu, dd, E=E, mu=mu, lc=lc)
+        return f
+
+    h = 1e-8 * lc
+    J = contact_jacobians(X, u, du, verts, nv, np.array([0]), np.array([1]), np.array([lc]),
+                          np.zeros(1), np.zeros(1), E, mu, h, h / lc, 0.0)[0]
+    ref = np.zeros((6, 6))
+    for a in range(6):
+        p, c = divmod(a, 3)
+        step = 1e-9 if c < 2 else 1e-9 / lc
+        e = np.zeros((2, 3))
+        e[p, c] = step
+        ref[:, a] = -(force(u + e, du + e) - force(u - e, du - e)) / (2 * step)
+    np.testing.assert_allclose(J, ref, atol=1e-5 * np.abs(ref).max())
+    np.testing.assert_allclose(J[:, 3:5], -J[:, 0:2], rtol=0, atol=0)
+
+
 def _two_particle_problem(F):
     """Particle 0 fixed; particle 1 (free in x) pushed by F against 0, held by a beam to
     particle 2 (fixed); 1 starts just touching 0 (fig. 2.9-like)."""

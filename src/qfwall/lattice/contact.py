@@ -332,7 +332,9 @@ def contact_jacobians(X, u, du, verts, nverts, ci, cj, lc, ut0, dus0, E, mu, h, 
     translations and ``h_theta`` on the rotations; areas are counted beyond ``area_tol``
     (the effective area of :class:`qfwall.lattice.detect.ContactDetector`). The polygon
     intersection has no convenient closed-form derivative; 12 evaluations of a 6-gon clip
-    per contact cost microseconds. Not symmetric in general (slip, rotating normal).
+    per contact cost microseconds; the columns of j's translations are those of i's with
+    the sign changed (translation invariance). Not symmetric in general (slip, rotating
+    normal).
 
     ``status`` (k,) int: the stick (0) / slip (1: F_t = +mu F_n, 2: -mu F_n) status of each
     contact at ``u``, kept at the perturbed states (``None``: the return mapping decides).
@@ -358,7 +360,7 @@ def contact_jacobians(X, u, du, verts, nverts, ci, cj, lc, ut0, dus0, E, mu, h, 
     for q in range(m):
         i = ci[q]
         j = cj[q]
-        for a in range(6):
+        for a in (0, 1, 2, 5):
             p = i if a < 3 else j
             c = a % 3
             hc = h if c < 2 else h_theta
@@ -377,6 +379,11 @@ def contact_jacobians(X, u, du, verts, nverts, ci, cj, lc, ut0, dus0, E, mu, h, 
             dup[p, c] = du[p, c]
             for b in range(6):
                 out[q, b, a] = -(fp[b] - fm[b]) / (2.0 * hc)
+        # the contact law depends on the relative position of the two particles only: moving
+        # j by d is moving i by -d (4 of the 12 evaluations saved)
+        for b in range(6):
+            out[q, b, 3] = -out[q, b, 0]
+            out[q, b, 4] = -out[q, b, 1]
     return out
 
 
