@@ -141,12 +141,14 @@ class LowRankSolver:
         return y - self.Z[:, :m] @ w
 
 
-def gmres(matvec, psolve, b: np.ndarray, rtol: float, maxit: int):
+def gmres(matvec, psolve, b: np.ndarray, rtol: float, maxit: int, delta=None):
     """Right-preconditioned GMRES without restart: ``A x = b`` as ``A M^-1 y = b``.
 
     Written here (30 lines) rather than scipy's ``gmres`` to control the stopping test on
     the true residual ``|b - A x| <= rtol |b|`` (right preconditioning) and to report the
     iteration count. Returns ``(x, iterations)``, ``x = None`` if not converged.
+    ``delta(z) = (A - M) z`` if given: then ``A M^-1 v = v + delta(M^-1 v)`` replaces
+    ``matvec`` (cheap when A and M differ in a few elements).
     """
     beta = float(np.linalg.norm(b))
     if beta == 0.0:
@@ -162,7 +164,7 @@ def gmres(matvec, psolve, b: np.ndarray, rtol: float, maxit: int):
     V[0] = b / beta
     for k in range(maxit):
         Z[k] = psolve(V[k])
-        w = matvec(Z[k])
+        w = matvec(Z[k]) if delta is None else V[k] + delta(Z[k])
         for j in range(k + 1):  # modified Gram-Schmidt
             H[j, k] = w @ V[j]
             w -= H[j, k] * V[j]
@@ -184,15 +186,21 @@ def gmres(matvec, psolve, b: np.ndarray, rtol: float, maxit: int):
 
 
 @numba.njit(cache=True)
-def element_matvec(dofs: np.ndarray, ke: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
-    """``out += sum_e P_e ke_e P_e^T x`` over element matrices ``ke`` (k, 6, 6) on ``dofs``
-    (k, 6): the contact part of the matrix-vector product without assembling it."""
-    for q in range(len(dofs)):
+def element_matvec_free(pos: np.ndarray, ke: np.ndarray, x: np.ndarray, out: np.ndarray,
+                        sign: float) -> None:
+    """``out += sign sum_e ke_e x`` on free-dof positions ``pos`` (k, 6), -1 = prescribed
+    dof (its row and column left out)."""
+    for q in range(len(pos)):
         for a in range(6):
+            ra = pos[q, a]
+            if ra < 0:
+                continue
             acc = 0.0
             for b in range(6):
-                acc += ke[q, a, b] * x[dofs[q, b]]
-            out[dofs[q, a]] += acc
+                cb = pos[q, b]
+                if cb >= 0:
+                    acc += ke[q, a, b] * x[cb]
+            out[ra] += sign * acc
 
 
 def element_matrix(dofs: np.ndarray, ke: np.ndarray, ndof: int) -> sp.csr_matrix:
@@ -206,7 +214,8 @@ class ContactSolver:
     """``(K + K_c) x = r`` on the free dofs: GMRES preconditioned by a frozen base.
 
     ``K_c`` is given by its element matrices (contact dofs, 6 x 6 blocks): GMRES applies it
-    by :func:`element_matvec` and assembles ``K + K_c`` only to refactorize the base.
+    as the difference to the base's contacts (:func:`element_matvec_free`) and
+    assembles ``K + K_c`` only to refactorize the base.
     The base (:class:`LowRankSolver`) holds ``K + K_c`` at its last factorization and is
     updated exactly for beams removed since (:meth:`remove_beam`); refactorized when GMRES
     needs more than ``maxit`` iterations or the free-dof set changes. Replaces the session-1
@@ -232,22 +241,27 @@ class ContactSolver:
               r_free: np.ndarray, rtol: float | None = None) -> np.ndarray:
         """``(K + K_c) x = r`` with ``K_c`` from the element matrices ``cke`` on ``cdofs``;
         ``idx`` free dofs; GMRES to ``rtol`` (default ``self.rtol``); returns x (nf,)."""
-        full = np.zeros(K.shape[0])
         rtol = self.rtol if rtol is None else rtol
-
-        def matvec(x):
-            full[idx] = x
-            out = K @ full
-            element_matvec(cdofs, cke, full, out)
-            return out[idx]
-
         self.n_solve += 1
         for attempt in range(2):
             if not self.valid or attempt or len(idx) != len(self.base.idx) \
                     or np.any(idx != self.base.idx):
                 self.base.refactor(K + element_matrix(cdofs, cke, K.shape[0]), idx)
                 self.valid = True
-            x, it = gmres(matvec, self.base.solve, r_free, rtol, self.maxit)
+                self._bpos, self._bke = self.base.pos[cdofs], cke.copy()
+            # the base is K + K_c(base) exactly (its beam updates follow K), so
+            # (K + K_c) M^-1 v = v + (K_c - K_c(base)) M^-1 v: the product needs the contact
+            # elements only, not K (2500-particle tension, 14000 GMRES iterations: solve
+            # timer 21.1 -> 20.2 s)
+            cpos, bpos, bke = self.base.pos[cdofs], self._bpos, self._bke
+
+            def delta(z, cpos=cpos, bpos=bpos, bke=bke):
+                out = np.zeros(len(z))
+                element_matvec_free(cpos, cke, z, out, 1.0)
+                element_matvec_free(bpos, bke, z, out, -1.0)
+                return out
+
+            x, it = gmres(None, self.base.solve, r_free, rtol, self.maxit, delta)
             self.n_iter += it
             if x is not None:
                 return x
