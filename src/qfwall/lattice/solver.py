@@ -44,11 +44,12 @@ matrix, beam removals as rank-3 Woodbury updates) without contact; ``ContactSolv
 (GMRES preconditioned by a frozen LU of lattice + contacts, contacts applied element by
 element, inexact-Newton tolerance, see :meth:`Solver._solve`) with contacts.
 
-Where the time goes (2500-particle tension to eps = 3e-3, seed 0, quiet machine, session
-3): 1498 increments with contacts, 2378 equilibria, ~4500 predictor iterations, ~14000
-GMRES iterations = SuperLU triangular solves (~0.78 ms each: ~11 s), ~150 refactorizations
-(18 ms: ~2.7 s), sparse products ~2.7 s, contact linearisation (central differences)
-~2.6 s, detection ~2 s; 30 s CPU in all (52 s at the start of session 3).
+Where the time goes (2500-particle tension to eps = 3e-3, seed 0, session 3, cProfile):
+1498 increments with contacts, 2378 equilibria, 4530 predictor iterations, 14044 GMRES
+iterations = SuperLU triangular solves (0.74 ms each: 11.0 s), 151 refactorizations
+(18 ms: 2.7 s), Woodbury/GMRES bookkeeping ~3 s, beam-removal updates 1.6 s, contact
+linearisation (central differences) 1.9 s, detection 2.2 s; 28 s CPU without the profiler
+(49 s with the code at the start of session 3, same machine and load).
 """
 
 from __future__ import annotations
