@@ -26,7 +26,9 @@ Triangular solves of SuperLU (0.78 ms for 7100 dofs, 0.65 M entries in L + U) ar
 floor per iteration: measured and rejected for that matrix - COLAMD / MMD_ATA orderings
 (1.1-1.2 M entries), a geometric nested dissection (0.96 M), ``spilu`` (drop 1e-5: 6
 GMRES iterations on the exact matrix), float32 factors (residual 3e-2), the ``relax`` and
-``panel_size`` options (no change).
+``panel_size`` options (no change); in the run, reusing the first minimum-degree ordering
+(matrix permuted, NATURAL order: 25.6 against 21.4 ms per refactorization with the
+permutation) and the Woodbury correction in one Numba loop (no measurable change).
 """
 
 from __future__ import annotations
