@@ -312,9 +312,10 @@ class Solver(EventDriven):
             if res < best:
                 best, it_best = res, it
             # stagnation: no new best residual for stall_iter iterations - stop there (the
-            # equilibrium is counted as not converged, as at max_iter). Measured (seed 100,
-            # 2500-particle tension): after the specimen separates every increment stalled
-            # at 7e-7 .. 1e-6 for the 200 iterations (1.5 s CPU each, 300 increments).
+            # equilibrium is counted as not converged, as at max_iter). Session 2 measured
+            # (seed 100, 2500-particle tension) every increment after separation stalled at
+            # 7e-7 .. 1e-6: that floor was roundoff in the contact areas, removed in session
+            # 3 (contact._geometry); the stalls left come from contacts opening/closing.
             stalled = it - it_best >= self.opt.stall_iter
             if res < self.opt.tol or it == self.opt.max_iter or stalled:
                 if res >= self.opt.tol:
