@@ -214,3 +214,26 @@ def test_stall_window_gives_up_a_diverging_step_early():
     assert failed and all("stagnation" in r.reason for r in failed)
     assert all(r.iterations <= 40 for r in failed)
     assert sum(r.converged for r in attempts) >= 3
+
+
+def test_divergence_guard_names_the_reason():
+    """solver.divergence: an attempt whose residual exceeds this multiple of its first one is
+    given up at once (here 1.0: the first growth of the diverging secant past the peak,
+    measured from the larger of the first two residuals)."""
+    from qfwall.fem.newton import Newton
+
+    case = bar_case(FAST + ["solver.tangent=secant", "solver.secant_max_iterations=400",
+                            "solver.rtol=1e-9", "loading.max_steps=12", "loading.max_cuts=1",
+                            "loading.max_damage_increment=0.0", "solver.divergence=1.0"])
+    d = build_driver(case, None)
+    attempts = []
+    step0 = Newton.step
+    d.newton.step = (lambda self, *a, **k: attempts.append(step0(self, *a, **k))
+                     or attempts[-1]).__get__(d.newton)
+    try:
+        d.run()
+    except Exception:
+        pass
+    failed = [r for r in attempts if not r.converged]
+    assert failed and all(r.reason.startswith("diverged") for r in failed)
+    assert all(r.residuals[-1] > max(r.residuals[:2]) for r in failed)

@@ -203,6 +203,8 @@ SCHEMA = {
                             "the last N iterations predicts the tolerance is not reached within "
                             "secant_max_iterations (checked from iteration 2N; 0 = off)", int,
                             check=non_negative),
+        "divergence": Key(1e8, "give a step up (cut) once the residual exceeds this many times "
+                          "its first value in the step", float, check=positive),
         "mumps_ordering": Key("auto", "MUMPS ordering (ICNTL(7))", str,
                               choices=("auto", "metis", "pord", "scotch", "amd", "amf", "qamd")),
         "mumps_blr": Key(0.0, "MUMPS block low-rank dropping tolerance (CNTL(7), e.g. 1e-8; "
@@ -320,7 +322,8 @@ def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
         anderson_depth=sc["anderson_depth"], anderson_patience=sc["anderson_patience"],
         secant_refactor_rate=sc["secant_refactor_rate"],
         secant_cholesky=sc["secant_cholesky"], secant_bulk=sc["secant_bulk"],
-        stall_window=sc["stall_window"], anderson_restart=sc["anderson_restart"],
+        stall_window=sc["stall_window"], divergence=sc["divergence"],
+        anderson_restart=sc["anderson_restart"],
         anderson_reset_on_refactor=sc["anderson_reset_on_refactor"]))
     log(f"qfwall run: {ncells} cells, {problem.V.dofmap.index_map.size_global * tdim} dofs, "
         f"{problem.state.nq} points/cell, {comm.size} rank(s), solver {sc['linear']}")

@@ -76,6 +76,8 @@ class NewtonOptions:
     #: secant: give the step up early (cut) when the residual's mean rate over the last this
     #: many iterations predicts that the tolerance is not reached within the cap (0 = off)
     stall_window: int = 0
+    #: give the step up when the residual exceeds this many times its first values
+    divergence: float = 1e8
 
 
 @dataclass
@@ -171,6 +173,12 @@ class Newton:
                 self.accel_dropped += 1
             if not np.isfinite(rnorm):
                 return StepResult(False, it, lam, res, "non-finite residual")
+            # (reference: the larger of the first two residuals; under displacement control
+            # the first one is taken before the boundary increment is applied)
+            if it > 1 and rnorm > opt.divergence * max(res[0], res[1], opt.atol):
+                return StepResult(False, it, lam, res,
+                                  f"diverged (residual {rnorm:.3g} > {opt.divergence:g} x the "
+                                  "first ones)")
             xD = s.bc_increment(lam)
             # at least one solve per step: a load increment below the tolerance is still
             # applied (no drift of lambda away from the reaction over many small steps)
