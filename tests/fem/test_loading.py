@@ -222,3 +222,15 @@ def test_load_first_follows_the_same_curve_through_the_peak(plain_indirect):
     np.testing.assert_allclose(lam[post], ref, rtol=0, atol=1e-2 * peak)
     # load-controlled first steps: lambda exactly 0.05, then + 1.5 x 0.05 (grow after fast steps)
     assert lam[1] == 0.05 and lam[2] == pytest.approx(0.125, rel=1e-12)
+
+
+def test_load_first_increments_are_capped():
+    """loading.max_load_increment bounds the grown load increments; the level is hit exactly."""
+    d = run_case(_force_bar(["loading.targets=load", "loading.history=[0.0, 1.0]",
+                             "loading.load_first=true", "loading.load_increment=0.05",
+                             "loading.max_load_increment=0.08", "loading.increment=1e-6"]),
+                 None)
+    lam = np.array([r["load_factor"] for r in d.rows])
+    steps = np.diff(lam)
+    assert lam[-1] == 1.0 and steps[0] == pytest.approx(0.05)
+    assert steps.max() <= 0.08 + 1e-12 and steps[:-1].max() == pytest.approx(0.08)

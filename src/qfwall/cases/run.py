@@ -131,6 +131,8 @@ SCHEMA = {
                           "when that fails (limit points) and past a limit point", bool),
         "load_increment": Key(0.0, "load_first: first load-factor increment of a segment "
                               "(0 = 2 % of the segment's range)", float, check=non_negative),
+        "max_load_increment": Key(0.0, "load_first: largest load-factor increment (0 = no "
+                                  "limit)", float, check=non_negative),
         "limit_drop": Key(0.1, "targets = load: drop of the load factor below the segment's "
                           "extreme, as a fraction of the segment's range, that makes the level "
                           "unreachable (at_limit)", float, check=in_range(0.0, 1.0, True, False)),
