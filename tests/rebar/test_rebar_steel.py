@@ -93,3 +93,24 @@ def test_return_map_tangent_and_bad_input():
         Steel(eps_u=1e-3)
     with pytest.raises(ValueError, match="element"):
         BarFamily("web", 0.012, element="beam")
+
+
+@pytest.mark.parametrize("element", ["timoshenko", "truss"])
+def test_elastic_matrix_option_of_a_yielding_bar(element):
+    """evaluate(elastic_K=True): same internal forces; in the matrix a yielding bar keeps the
+    elastic axial stiffness E A / L instead of Et A / L (initial-stiffness matrix)."""
+    st = Steel()
+    fam = BarFamily("b", 0.012, steel=st, element=element)
+    axis = np.array([0.0, 0.6, 0.8])
+    L = 0.1
+    bars = BarElements(fam, np.array([[[0, 0, 0], axis * L]]))
+    q = np.zeros((1, fam.ndofs))
+    q[0, 3:6] = 0.01 * L * axis  # 1 % strain: yielding
+    F, K = bars.evaluate(q)
+    Fe, Ke = bars.evaluate(q, elastic_K=True)
+    np.testing.assert_array_equal(F, Fe)
+    A = np.pi * 0.012**2 / 4
+    d = np.zeros(fam.ndofs)
+    d[3:6] = axis  # axial stretch mode
+    assert d @ K @ d == pytest.approx(st.Et * A / L, rel=1e-3)
+    assert d @ Ke @ d == pytest.approx(st.E * A / L, rel=1e-3)

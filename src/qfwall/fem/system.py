@@ -205,6 +205,7 @@ class System:
         else:
             fpetsc.assemble_matrix(A, a)
         for c in self.couplings:
+            c.tangent = self.q.tangent  # couplings may use a secant matrix of their own
             c.assemble([self.fields[k] for k in c.field_indices], self.layout, A, None)
         A.assemble()
         self.timers["assembly"] += time.perf_counter() - t0

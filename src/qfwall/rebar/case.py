@@ -56,6 +56,11 @@ SCHEMA = {
                check=positive),
     "fixed_rotations": Key([], "points [[x, y, z], ...] where the bar rotations are fixed "
                            "(clamped bar ends; embedded bars need none; moot for trusses)", list),
+    "secant_steel": Key("elastic", "steel matrix while the concrete uses the secant Newton "
+                        "matrix: elastic (initial stiffness E for yielding fibres: no "
+                        "near-mechanism where a yielding bar crosses an open crack) or tangent "
+                        "(elastoplastic); the residual, hence the equilibria, are the same",
+                        str, choices=("elastic", "tangent")),
     "steels": Table(STEEL, "steel grades by name ([rebar.steels.NAME]; table 5.2 defaults)"),
     "families": Table(FAMILY, "bar families ([rebar.families.NAME]); none = every bar group "
                       "of the mesh"),
@@ -141,6 +146,7 @@ def build(cfg: dict, problem: Any) -> list[Coupling]:
         raise CaseError(f"[rebar]: {exc}") from exc
     for p in cfg["fixed_rotations"]:
         cp.fix_rotation_at(np.asarray(p, dtype=float))
+    cp.secant_steel = cfg["secant_steel"]
     return [cp]
 
 

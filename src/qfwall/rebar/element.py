@@ -59,7 +59,7 @@ def frame(xa: np.ndarray, xb: np.ndarray):
 
 @numba.njit(cache=True)
 def beam_elements(X, q, eps_p_c, p_c, fib_y, fib_z, fib_A, E, fy, H, kGA, GJ, EI,
-                  timoshenko, want_K, F, K, eps_p_t, p_t, out):
+                  timoshenko, want_K, elastic_K, F, K, eps_p_t, p_t, out):
     """Internal forces ``F`` (n, 12), tangents ``K`` (n, 12, 12), trial state, outputs.
 
     ``X`` (n, 2, 3) node coordinates; ``q`` (n, 12) global dofs; committed fibre state
@@ -146,7 +146,7 @@ def beam_elements(X, q, eps_p_c, p_c, fib_y, fib_z, fib_A, E, fy, H, kGA, GJ, EI
                 S1 += s * ay
                 S2 += s * az
                 if want_K:
-                    k = Af * Et
+                    k = Af * (E if elastic_K else Et)
                     D00 += k
                     D01 += k * ay
                     D02 += k * az
@@ -208,7 +208,8 @@ def beam_elements(X, q, eps_p_c, p_c, fib_y, fib_z, fib_A, E, fy, H, kGA, GJ, EI
 
 
 @numba.njit(cache=True)
-def truss_elements(X, q, eps_p_c, p_c, A, E, fy, H, want_K, F, K, eps_p_t, p_t, out):
+def truss_elements(X, q, eps_p_c, p_c, A, E, fy, H, want_K, elastic_K, F, K, eps_p_t, p_t,
+                   out):
     """Bar elements: ``F`` (n, 6), ``K`` (n, 6, 6), state (n, 1, 1), ``out`` (n, N_OUT).
 
     ``eps = e1 . (u_b - u_a) / L``, ``N = A sigma(eps)``, ``F = N [-e1, e1]``,
@@ -227,7 +228,7 @@ def truss_elements(X, q, eps_p_c, p_c, A, E, fy, H, want_K, F, K, eps_p_t, p_t, 
         F[e, 0:3] = -N * e1
         F[e, 3:6] = N * e1
         if want_K:
-            c = A * Et / L
+            c = A * (E if elastic_K else Et) / L
             for i in range(3):
                 for j in range(3):
                     k = c * e1[i] * e1[j]

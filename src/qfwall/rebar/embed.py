@@ -102,6 +102,10 @@ class RebarCoupling(Coupling):
         self._index_cache: tuple | None = None
         #: re-preallocate the Newton matrix at the first assembly (sparsity.extend_pattern)
         self.extend_pattern = True
+        #: steel matrix when the concrete uses the secant matrix (``tangent`` is set by the
+        #: system before each assembly): "elastic" (initial stiffness: a yielding bar across
+        #: an open crack keeps E, no near-mechanism) or "tangent" (elastoplastic)
+        self.secant_steel = "elastic"
         self._patterned = None
         self._anchor = (np.zeros(0, np.int32), np.zeros((0, 3)), np.zeros(0))
         self._w_anchor = self._w_anchor_t = 0.0  # elastic energy of the twist anchors (J)
@@ -192,7 +196,9 @@ class RebarCoupling(Coupling):
             if bars.n == 0:
                 continue
             q = self._gather(k, u, th)
-            F, K = bars.evaluate(q, want_K=A is not None)
+            F, K = bars.evaluate(q, want_K=A is not None,
+                                 elastic_K=self.secant_steel == "elastic"
+                                 and getattr(self, "tangent", "") == "secant")
             r = rows[k]
             if A is not None:
                 A.setValuesLocalRCV(r, r, K.astype(PETSc.ScalarType),

@@ -86,8 +86,11 @@ class BarElements:
     def n(self) -> int:
         return self.X.shape[0]
 
-    def evaluate(self, q: np.ndarray, want_K: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """Trial internal forces (n, ndofs) and tangents (n, ndofs, ndofs) from dofs ``q``."""
+    def evaluate(self, q: np.ndarray, want_K: bool = True,
+                 elastic_K: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Trial internal forces (n, ndofs) and tangents (n, ndofs, ndofs) from dofs ``q``;
+        ``elastic_K``: the fibres' elastic modulus in the matrix instead of the elastoplastic
+        tangent (the initial-stiffness matrix of the steel, for the secant Newton matrix)."""
         fam, st, sec = self.family, self.family.steel, self.sec
         nd = fam.ndofs
         q = np.ascontiguousarray(q, dtype=np.float64).reshape(self.n, nd)
@@ -95,11 +98,11 @@ class BarElements:
         K = np.zeros((self.n, nd, nd) if want_K else (0, nd, nd))
         if fam.element == "truss":
             truss_elements(self.X, q, self.eps_p, self.p, sec.area, st.E, st.fy, st.H,
-                           want_K, F, K, self.eps_p_t, self.p_t, self.out_t)
+                           want_K, elastic_K, F, K, self.eps_p_t, self.p_t, self.out_t)
         else:
             beam_elements(self.X, q, self.eps_p, self.p, sec.y, sec.z, sec.A, st.E, st.fy,
                           st.H, self.kGA, self.GJ, self.EI, fam.element == "timoshenko",
-                          want_K, F, K, self.eps_p_t, self.p_t, self.out_t)
+                          want_K, elastic_K, F, K, self.eps_p_t, self.p_t, self.out_t)
         return F, K
 
     def commit(self) -> None:
