@@ -237,3 +237,39 @@ def test_divergence_guard_names_the_reason():
     failed = [r for r in attempts if not r.converged]
     assert failed and all(r.reason.startswith("diverged") for r in failed)
     assert all(r.residuals[-1] > max(r.residuals[:2]) for r in failed)
+
+
+def test_auto_restarts_a_runaway_consistent_phase_with_the_secant():
+    """tangent = auto with solver.divergence: when the consistent iterations run away (here
+    divergence = 1.0 makes any growth count: past the bar's peak), the step restarts from
+    its initial iterate with the secant matrix instead of failing. Before the first restart
+    the curve is the consistent one; every step of the history converges."""
+    from qfwall.fem.newton import Newton
+
+    opts = ["loading.history=[0.0, 0.12]", "loading.max_steps=14", "loading.grow=1.0",
+            "loading.increment=0.01", "loading.max_increment=0.01", "solver.rtol=1e-9",
+            "loading.max_damage_increment=0.0"]
+    ref = build_driver(bar_case(FAST + opts), None)
+    ref.run()
+    d = build_driver(bar_case(FAST + opts + ["solver.tangent=auto", "solver.divergence=1.0",
+                                             "solver.secant_max_iterations=400"]), None)
+    restarts = []
+    step0 = Newton.step
+
+    def step(self, *a, **k):
+        res = step0(self, *a, **k)
+        restarts.append(self.switched and any(np.diff(res.residuals[:3]) > 0))
+        return res
+
+    d.newton.step = step.__get__(d.newton)
+    d.run()
+    assert any(restarts)
+    assert d.rows[-1]["load_factor"] == pytest.approx(0.12) and d.cuts_total == 0
+    lam_restart = d.rows[restarts.index(True)]["load_factor"]  # attempts = steps (no cuts)
+    a = {round(r["load_factor"], 12): r["reaction"] for r in ref.rows}
+    b = {round(r["load_factor"], 12): r["reaction"] for r in d.rows}
+    peak = max(abs(v) for v in a.values())
+    common = [x for x in set(a) & set(b) if x < lam_restart]
+    assert len(common) >= 3
+    for x in common:
+        assert b[x] == pytest.approx(a[x], abs=1e-6 * peak)

@@ -143,6 +143,8 @@ class Newton:
         max_it = opt.secant_max_iterations if secant else opt.max_iterations
         stalls = 0
         self.switched = False
+        start = [f.x.array.copy() for f in s.fields]  # for a runaway consistent phase (auto)
+        lam_start = lam
         factored_at = None  # iteration of the last secant factorisation still usable
         it = -1
         while it < max_it:
@@ -171,11 +173,22 @@ class Newton:
                     and it - best[1] >= opt.anderson_patience:
                 accel = None  # no new lowest residual for a while: plain secant from here
                 self.accel_dropped += 1
-            if not np.isfinite(rnorm):
-                return StepResult(False, it, lam, res, "non-finite residual")
             # (reference: the larger of the first two residuals; under displacement control
             # the first one is taken before the boundary increment is applied)
-            if it > 1 and rnorm > opt.divergence * max(res[0], res[1], opt.atol):
+            bad = not np.isfinite(rnorm) or (
+                it > 1 and rnorm > opt.divergence * max(res[0], res[1], opt.atol))
+            if bad and opt.tangent == "auto" and not secant:
+                # the consistent phase ran away: back to the step's start, secant from there
+                for f, a in zip(s.fields, start, strict=True):
+                    f.x.array[:] = a
+                lam = lam_start
+                secant, self.switched = True, True
+                max_it = max(max_it, it + opt.secant_max_iterations)
+                stalls, best = 0, (np.inf, it)
+                continue
+            if not np.isfinite(rnorm):
+                return StepResult(False, it, lam, res, "non-finite residual")
+            if bad:
                 return StepResult(False, it, lam, res,
                                   f"diverged (residual {rnorm:.3g} > {opt.divergence:g} x the "
                                   "first ones)")
