@@ -42,6 +42,23 @@ def _iterations(d) -> int:
     return sum(r["newton_iterations"] for r in d.rows)
 
 
+def _record_attempts(d) -> list:
+    """Wrap ``d.newton.step``: every attempt's StepResult, with ``switched`` (auto) attached."""
+    from qfwall.fem.newton import Newton
+
+    attempts = []
+    step0 = Newton.step
+
+    def step(self, *a, **k):
+        res = step0(self, *a, **k)
+        res.switched = self.switched
+        attempts.append(res)
+        return res
+
+    d.newton.step = step.__get__(d.newton)
+    return attempts
+
+
 INDIRECT = ["loading.control=indirect", "loading.monitor=u_end", "loading.history=[0.0, 2.4e-5]",
             "loading.increment=4e-6", "loading.max_increment=4e-6"]
 
@@ -191,21 +208,11 @@ def test_stall_window_gives_up_a_diverging_step_early():
     displacement control diverges (rate 1 - K_t/K_s > 1, test_tangent); with a window of 5
     the attempt is abandoned after 2 x 5 iterations instead of the 400-iteration cap, and
     a converging step is never cut (same curve as without the window before the peak)."""
-    from qfwall.fem.newton import Newton
-
     case = bar_case(FAST + ["solver.tangent=secant", "solver.secant_max_iterations=400",
                             "solver.rtol=1e-9", "loading.max_steps=12", "loading.max_cuts=1",
                             "loading.max_damage_increment=0.0", "solver.stall_window=5"])
     d = build_driver(case, None)
-    attempts = []
-    step0 = Newton.step
-
-    def step(self, *a, **k):
-        res = step0(self, *a, **k)
-        attempts.append(res)
-        return res
-
-    d.newton.step = step.__get__(d.newton)
+    attempts = _record_attempts(d)
     try:
         d.run()
     except Exception:
@@ -220,16 +227,11 @@ def test_divergence_guard_names_the_reason():
     """solver.divergence: an attempt whose residual exceeds this multiple of its first one is
     given up at once (here 1.0: the first growth of the diverging secant past the peak,
     measured from the larger of the first two residuals)."""
-    from qfwall.fem.newton import Newton
-
     case = bar_case(FAST + ["solver.tangent=secant", "solver.secant_max_iterations=400",
                             "solver.rtol=1e-9", "loading.max_steps=12", "loading.max_cuts=1",
                             "loading.max_damage_increment=0.0", "solver.divergence=1.0"])
     d = build_driver(case, None)
-    attempts = []
-    step0 = Newton.step
-    d.newton.step = (lambda self, *a, **k: attempts.append(step0(self, *a, **k))
-                     or attempts[-1]).__get__(d.newton)
+    attempts = _record_attempts(d)
     try:
         d.run()
     except Exception:
@@ -244,8 +246,6 @@ def test_auto_restarts_a_runaway_consistent_phase_with_the_secant():
     divergence = 1.0 makes any growth count: past the bar's peak), the step restarts from
     its initial iterate with the secant matrix instead of failing. Before the first restart
     the curve is the consistent one; every step of the history converges."""
-    from qfwall.fem.newton import Newton
-
     opts = ["loading.history=[0.0, 0.12]", "loading.max_steps=14", "loading.grow=1.0",
             "loading.increment=0.01", "loading.max_increment=0.01", "solver.rtol=1e-9",
             "loading.max_damage_increment=0.0"]
@@ -253,16 +253,9 @@ def test_auto_restarts_a_runaway_consistent_phase_with_the_secant():
     ref.run()
     d = build_driver(bar_case(FAST + opts + ["solver.tangent=auto", "solver.divergence=1.0",
                                              "solver.secant_max_iterations=400"]), None)
-    restarts = []
-    step0 = Newton.step
-
-    def step(self, *a, **k):
-        res = step0(self, *a, **k)
-        restarts.append(self.switched and any(np.diff(res.residuals[:3]) > 0))
-        return res
-
-    d.newton.step = step.__get__(d.newton)
+    attempts = _record_attempts(d)
     d.run()
+    restarts = [r.switched and any(np.diff(r.residuals[:3]) > 0) for r in attempts]
     assert any(restarts)
     assert d.rows[-1]["load_factor"] == pytest.approx(0.12) and d.cuts_total == 0
     lam_restart = d.rows[restarts.index(True)]["load_factor"]  # attempts = steps (no cuts)
