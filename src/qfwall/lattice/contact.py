@@ -216,32 +216,38 @@ def _geometry(X, u, verts, nverts, i, j, P, Q, R):
 
 
 @numba.njit(cache=True)
+def _pair_buffers(m):
+    """Output arrays of a narrow phase over ``m`` candidates (keep, S_r, L_c, n, C) and the
+    three polygon scratch buffers of :func:`_geometry`."""
+    return (np.empty(m, np.int64), np.empty(m), np.empty(m), np.empty((m, 2)),
+            np.empty((m, 2)), np.empty((_BUF, 2)), np.empty((_BUF, 2)), np.empty((_BUF, 2)))
+
+
+@numba.njit(cache=True, inline="always")
+def _keep_pair(k, q, a, L, nx_, ny_, cx, cy, keep, S, Lc, nrm, C):
+    """Store overlapping candidate ``q`` as the ``k``-th contact of a narrow phase."""
+    keep[k] = q
+    S[k] = a
+    Lc[k] = L
+    nrm[k, 0] = nx_
+    nrm[k, 1] = ny_
+    C[k, 0] = cx
+    C[k, 1] = cy
+
+
+@numba.njit(cache=True)
 def narrow_phase(X, u, verts, nverts, pi, pj, area_tol):
     """Intersection properties of candidate pairs; keeps those with ``S_r > area_tol``.
 
     Returns (keep index, S_r, L_c, n (k,2), C (k,2)).
     """
-    m = len(pi)
-    keep = np.empty(m, np.int64)
-    S = np.empty(m)
-    Lc = np.empty(m)
-    nrm = np.empty((m, 2))
-    C = np.empty((m, 2))
-    P = np.empty((_BUF, 2))
-    Q = np.empty((_BUF, 2))
-    R = np.empty((_BUF, 2))
+    keep, S, Lc, nrm, C, P, Q, R = _pair_buffers(len(pi))
     k = 0
-    for q in range(m):
+    for q in range(len(pi)):
         a, L, nx_, ny_, cx, cy = _geometry(X, u, verts, nverts, pi[q], pj[q], P, Q, R)
         if a <= area_tol:
             continue
-        keep[k] = q
-        S[k] = a
-        Lc[k] = L
-        nrm[k, 0] = nx_
-        nrm[k, 1] = ny_
-        C[k, 0] = cx
-        C[k, 1] = cy
+        _keep_pair(k, q, a, L, nx_, ny_, cx, cy, keep, S, Lc, nrm, C)
         k += 1
     return keep[:k], S[:k], Lc[:k], nrm[:k], C[:k]
 

@@ -6,7 +6,14 @@ import numba
 import numpy as np
 import shapely
 
-from qfwall.lattice.contact import _BUF, ContactSet, _geometry, _placed, broad_phase
+from qfwall.lattice.contact import (
+    ContactSet,
+    _geometry,
+    _keep_pair,
+    _pair_buffers,
+    _placed,
+    broad_phase,
+)
 
 
 @numba.njit(cache=True)
@@ -58,17 +65,9 @@ def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, use, gap, u_gap, ar
     against ~160 contacts per call on the 2500-particle tension test). Updates ``gap`` and
     ``u_gap`` in place; returns (candidate index, S_r, L_c, n, C) of the overlapping pairs.
     """
-    m = len(pi)
-    keep = np.empty(m, np.int64)
-    S = np.empty(m)
-    Lc = np.empty(m)
-    nrm = np.empty((m, 2))
-    C = np.empty((m, 2))
-    P = np.empty((_BUF, 2))
-    Q = np.empty((_BUF, 2))
-    R = np.empty((_BUF, 2))
+    keep, S, Lc, nrm, C, P, Q, R = _pair_buffers(len(pi))
     k = 0
-    for q in range(m):
+    for q in range(len(pi)):
         if not use[q]:
             continue
         i = pi[q]
@@ -91,13 +90,7 @@ def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, use, gap, u_gap, ar
                 u_gap[q, 3 + c] = u[j, c]
             continue
         gap[q] = 0.0
-        keep[k] = q
-        S[k] = a
-        Lc[k] = L
-        nrm[k, 0] = nx_
-        nrm[k, 1] = ny_
-        C[k, 0] = cx
-        C[k, 1] = cy
+        _keep_pair(k, q, a, L, nx_, ny_, cx, cy, keep, S, Lc, nrm, C)
         k += 1
     return keep[:k], S[:k], Lc[:k], nrm[:k], C[:k]
 
