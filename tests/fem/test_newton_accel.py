@@ -203,20 +203,27 @@ def test_bad_options_name_the_key():
         Anderson(0, MPI.COMM_WORLD, np.ones(3, dtype=bool))
 
 
-def test_stall_window_gives_up_a_diverging_step_early():
-    """solver.stall_window: the plain secant fixed point past the peak of the bar under
-    displacement control diverges (rate 1 - K_t/K_s > 1, test_tangent); with a window of 5
-    the attempt is abandoned after 2 x 5 iterations instead of the 400-iteration cap, and
-    a converging step is never cut (same curve as without the window before the peak)."""
+def _secant_past_the_peak(option: str) -> list:
+    """Every Newton attempt of the plain secant iteration driven past the peak of the bar
+    under displacement control (it diverges there: rate 1 - K_t/K_s > 1, test_tangent),
+    with one extra solver option; the run ends cut (RunFailed)."""
+    from qfwall.fem.driver import RunFailed
+
     case = bar_case(FAST + ["solver.tangent=secant", "solver.secant_max_iterations=400",
                             "solver.rtol=1e-9", "loading.max_steps=12", "loading.max_cuts=1",
-                            "loading.max_damage_increment=0.0", "solver.stall_window=5"])
+                            "loading.max_damage_increment=0.0", option])
     d = build_driver(case, None)
     attempts = _record_attempts(d)
-    try:
+    with pytest.raises(RunFailed):
         d.run()
-    except Exception:
-        pass  # the secant cannot pass the peak under displacement control: a cut run
+    return attempts
+
+
+def test_stall_window_gives_up_a_diverging_step_early():
+    """solver.stall_window: with a window of 5 the diverging attempts past the peak are
+    abandoned within 40 iterations instead of the 400-iteration cap, and the steps before
+    the peak still converge."""
+    attempts = _secant_past_the_peak("solver.stall_window=5")
     failed = [r for r in attempts if not r.converged]
     assert failed and all("stagnation" in r.reason for r in failed)
     assert all(r.iterations <= 40 for r in failed)
@@ -227,15 +234,7 @@ def test_divergence_guard_names_the_reason():
     """solver.divergence: an attempt whose residual exceeds this multiple of its first one is
     given up at once (here 1.0: the first growth of the diverging secant past the peak,
     measured from the larger of the first two residuals)."""
-    case = bar_case(FAST + ["solver.tangent=secant", "solver.secant_max_iterations=400",
-                            "solver.rtol=1e-9", "loading.max_steps=12", "loading.max_cuts=1",
-                            "loading.max_damage_increment=0.0", "solver.divergence=1.0"])
-    d = build_driver(case, None)
-    attempts = _record_attempts(d)
-    try:
-        d.run()
-    except Exception:
-        pass
+    attempts = _secant_past_the_peak("solver.divergence=1.0")
     failed = [r for r in attempts if not r.converged]
     assert failed and all(r.reason.startswith("diverged") for r in failed)
     assert all(r.residuals[-1] > max(r.residuals[:2]) for r in failed)
