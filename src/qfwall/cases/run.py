@@ -200,7 +200,7 @@ SCHEMA = {
         "secant_bulk": Key("closure", "bulk factor of the secant matrix: closure (the slope "
                            "3K (theta + (x - x_n) dtheta/dx) of a crack closing within the step, "
                            "never below theta) or theta (1 - D + theta D, as the shear)", str,
-                           choices=("closure", "theta")),
+                           choices=("closure", "theta")),  # fem.secant.SECANT_BULK
         "stall_window": Key(0, "secant: cut the step early when the residual's mean rate over "
                             "the last N iterations predicts the tolerance is not reached within "
                             "secant_max_iterations (checked from iteration 2N; 0 = off)", int,

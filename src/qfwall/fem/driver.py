@@ -330,9 +330,10 @@ class Driver:
         lc = self.lc
         if not lc.get("load_first", False) or sg["in_limit"]:
             return None
+        largest = lc.get("max_load_increment") or np.inf
         if sg.get("dlam_load") is None:
             sg["dlam_load"] = min(lc.get("load_increment") or 0.02 * abs(end - sg["lam0"]),
-                                  lc.get("max_load_increment") or np.inf)
+                                  largest)
         dl = sg["dlam_load"]
         if dl < 1e-3 * abs(end - sg["lam0"]):
             return None  # load control keeps failing here: the monitor takes over
@@ -347,7 +348,7 @@ class Driver:
             res.reason = f"damage increment > loading.max_damage_increment {cap}"
         if res.converged:
             if res.iterations <= lc["fast_iterations"]:
-                sg["dlam_load"] = min(dl * lc["grow"], lc.get("max_load_increment") or np.inf)
+                sg["dlam_load"] = min(dl * lc["grow"], largest)
             return res, last
         self._revert(snap)
         sg["dlam_load"] = dl / 2.0

@@ -32,7 +32,7 @@ import numpy as np
 from mpi4py import MPI
 
 from qfwall.fem.linsolve import LinearSolver
-from qfwall.fem.secant import Anderson
+from qfwall.fem.secant import SECANT_BULK, Anderson
 from qfwall.fem.system import System
 
 ACCELERATIONS = ("none", "anderson")
@@ -130,8 +130,9 @@ class Newton:
         if opt.tangent not in ("consistent", "secant", "auto"):
             raise ValueError(f"solver.tangent = {opt.tangent!r}: valid are consistent, secant, "
                              "auto")
-        if opt.secant_bulk not in ("closure", "theta"):
-            raise ValueError(f"solver.secant_bulk = {opt.secant_bulk!r}: valid are closure, theta")
+        if opt.secant_bulk not in SECANT_BULK:
+            raise ValueError(f"solver.secant_bulk = {opt.secant_bulk!r}: valid are "
+                             f"{', '.join(SECANT_BULK)}")
         if opt.acceleration not in ACCELERATIONS:
             raise ValueError(f"solver.acceleration = {opt.acceleration!r}: valid are "
                              f"{', '.join(ACCELERATIONS)}")
@@ -143,7 +144,8 @@ class Newton:
         max_it = opt.secant_max_iterations if secant else opt.max_iterations
         stalls = 0
         self.switched = False
-        start = [f.x.array.copy() for f in s.fields]  # for a runaway consistent phase (auto)
+        # the step's start, for a runaway consistent phase (auto only: no copy otherwise)
+        start = [f.x.array.copy() for f in s.fields] if opt.tangent == "auto" else None
         lam_start = lam
         factored_at = None  # iteration of the last secant factorisation still usable
         it = -1
@@ -195,7 +197,8 @@ class Newton:
             xD = s.bc_increment(lam)
             # at least one solve per step: a load increment below the tolerance is still
             # applied (no drift of lambda away from the reaction over many small steps)
-            if it > 0 and rnorm <= max(opt.rtol * scale, opt.atol):
+            tol = max(opt.rtol * scale, opt.atol)
+            if it > 0 and rnorm <= tol:
                 self.last_residual = r.copy()
                 self.history.append(res)
                 return StepResult(True, it, lam, res)
@@ -204,7 +207,6 @@ class Newton:
             w = opt.stall_window
             if secant and w and it >= 2 * w:
                 rate = (rnorm / res[-1 - w]) ** (1.0 / w)
-                tol = max(opt.rtol * scale, opt.atol)
                 if rate >= 1.0 or it + np.log(tol / rnorm) / np.log(rate) > max_it:
                     return StepResult(False, it, lam, res,
                                       f"stagnation (rate {rate:.3f} over {w} iterations)")
