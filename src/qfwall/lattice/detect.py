@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-import shapely
 
 from qfwall.lattice.contact import (
+    _BUF,
     ContactSet,
     _geometry,
     _keep_pair,
@@ -38,6 +38,22 @@ def _sat_gap(P, nP, Q, nQ) -> float:
                 g = min(g, (B[k, 0] - ax) * nx_ + (B[k, 1] - ay) * ny_)
             best = max(best, g)
     return best
+
+
+@numba.njit(cache=True)
+def _near_pairs(X, u, verts, nverts, pi, pj, skin) -> np.ndarray:
+    """Candidate pairs whose placed polygons may be closer than ``skin``: separating-axis
+    gap (:func:`_sat_gap`, a lower bound of the distance) below ``skin``. A superset of
+    the pairs closer than ``skin`` (the Verlet condition); it replaced 7500 shapely
+    polygons and ``shapely.distance`` (1.0 s of the 2500-particle tension test)."""
+    near = np.empty(len(pi), np.bool_)
+    P = np.empty((_BUF, 2))
+    Q = np.empty((_BUF, 2))
+    for q in range(len(pi)):
+        nP = _placed(X, u, verts, nverts, pi[q], pi[q], P)
+        nQ = _placed(X, u, verts, nverts, pj[q], pi[q], Q)
+        near[q] = _sat_gap(P, nP, Q, nQ) < skin
+    return near
 
 
 @numba.njit(cache=True)
@@ -101,12 +117,13 @@ class ContactDetector:
     Broad phase (a Verlet neighbour list, written here because scipy/shapely have no
     incremental one): the candidate pairs are built once from the bounding circles on the
     grid of cell ``2 l_p`` (:func:`broad_phase`, radii grown by the skin ``s``), kept only if
-    their placed polygons are closer than ``s`` (shapely). Each pair keeps the index of its
-    beam (-1: none). The list stays valid while every polygon vertex has moved less than
-    ``s/2`` since it was built (translation + |rotation| x bounding radius): two polygons
-    farther apart than ``s`` then cannot overlap. At each detection only the candidates that
-    are unbonded (no beam, or a broken / zero-stiffness one) and active go to the narrow
-    phase: before any beam breaks that is a few pairs, not every particle.
+    their placed polygons may be closer than ``s`` (:func:`_near_pairs`). Each pair keeps
+    the index of its beam (-1: none). The list stays valid while every polygon vertex has
+    moved less than ``s/2`` since it was built (translation + |rotation| x bounding
+    radius): two polygons farther apart than ``s`` then cannot overlap. At each detection
+    only the candidates that are unbonded (no beam, or a broken / zero-stiffness one) and
+    active go to the narrow phase: before any beam breaks that is a few pairs, not every
+    particle.
     """
 
     def __init__(self, lattice, area_tol_rel: float = 1e-10, skin_rel: float = 0.25):
@@ -128,8 +145,7 @@ class ContactDetector:
         Xc = self.X + u[:, :2]
         cell = max(self.cell, 2.0 * float(self.radius.max()) + self.skin)
         pi, pj = broad_phase(Xc, self.radius + 0.5 * self.skin, active, cell)
-        polys = np.array([shapely.Polygon(p) for p in self.L.polygons(u)], dtype=object)
-        near = shapely.distance(polys[pi], polys[pj]) < self.skin
+        near = _near_pairs(self.X, u, self.verts, self.nverts, pi, pj, self.skin)
         self.pi, self.pj = pi[near], pj[near]
         keys = self.pi * self.n + self.pj
         pos = np.minimum(np.searchsorted(self.beam_keys, keys), max(len(self.beam_keys) - 1, 0))

@@ -155,18 +155,16 @@ def generate(
     verts = np.zeros((n, MAXV, 2))
     nverts = np.zeros(n, np.int64)
     area = np.zeros(n)
-    cells = []
     for i in range(n):
         region = vor.regions[vor.point_region[i]]
         if -1 in region or len(region) < 3:  # cannot happen with the mirrors
             raise RuntimeError(f"unbounded Voronoi cell for particle {i}")
-        cell = shapely.Polygon(vor.vertices[region])
-        if notches:
-            cell = cell.intersection(outline)
+        xy = vor.vertices[region]
+        if notches:  # without notches the mirrored cell is already the clipped one
+            cell = shapely.Polygon(xy).intersection(outline)
             if cell.geom_type != "Polygon" or not _is_convex(cell):
                 cell = cell.convex_hull
-        cell = shapely.orient_polygons(cell) if hasattr(shapely, "orient_polygons") else cell
-        xy = np.asarray(cell.exterior.coords)[:-1]
+            xy = np.asarray(cell.exterior.coords)[:-1]
         if _signed_area(xy) < 0:
             xy = xy[::-1]
         xy = _drop_duplicates(xy, 1e-9 * l_p)
@@ -175,7 +173,6 @@ def generate(
         verts[i, : len(xy)] = xy - pts[i]
         nverts[i] = len(xy)
         area[i] = _signed_area(xy)
-        cells.append(cell)
 
     rp = vor.ridge_points
     both = (rp[:, 0] < n) & (rp[:, 1] < n)

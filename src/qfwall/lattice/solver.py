@@ -65,7 +65,8 @@ from qfwall.lattice.beams import BeamNetwork, criterion
 from qfwall.lattice.contact import ContactSet, contact_forces, contact_jacobians
 from qfwall.lattice.detect import ContactDetector
 from qfwall.lattice.events import EventDriven
-from qfwall.lattice.linsolve import ContactSolver, LowRankSolver
+from qfwall.lattice.krylov import ContactSolver
+from qfwall.lattice.linsolve import LowRankSolver
 from qfwall.lattice.mesh import Lattice
 
 

@@ -1,0 +1,186 @@
+"""Contact solves ``(K + K_c) x = r``: GMRES preconditioned by a frozen factorization
+(:mod:`qfwall.lattice.linsolve`).
+
+* :func:`gmres` - right-preconditioned GMRES without restart; the Arnoldi step (modified
+  Gram-Schmidt, Givens rotations) is Numba, only the preconditioner (SuperLU) and the
+  contact products are called from Python.
+* :class:`ContactSolver` - ``K_c`` (consistent contact linearisation) changes at every
+  predictor iteration; a :class:`~qfwall.lattice.linsolve.LowRankSolver` whose base is
+  ``K + K_c`` frozen at one iteration (then updated exactly for the beams removed since)
+  preconditions GMRES on the current matrix; the base is refactorized when GMRES needs
+  more than ``maxit`` preconditioner solves. Measured on the 2500-particle tension test
+  (seed 0, session 3): a base refactorized at the previous iteration needs as many GMRES
+  iterations as an old one - the mismatch comes from a few contacts per iteration (mostly
+  slivers, S_r < 1e-4 l_p^2) whose linearisation changes by > 10 %, not from a slow
+  drift. A Woodbury correction for those contacts was estimated and not built: it needs
+  ~5 new columns ``M^-1 e_d`` per solve (1.8 new particles per solve against the base),
+  and a 6-column SuperLU solve costs 3.1 single ones (2.1 against 0.68 ms, session 4).
+
+Measured and rejected in session 4: recycling the last 8 preconditioned directions ``z``
+of the previous solves (kept with their lattice images ``K z``, so that their images under
+the current matrix need contact elements only, no triangular solve). First in the search
+space they made the residual small with solution errors up to 1000 x the tolerance on soft
+modes (loose particles held by contacts); after ``M^-1 b`` the 2500-particle tension test
+(seed 0) took 39.4 s CPU against 29.9 s: 13879 against 14047 GMRES iterations (the few
+changing contacts differ from one solve to the next after all), 4794 against 4530 predictor
+iterations, 258 against 151 factorizations.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import scipy.sparse as sp
+
+from qfwall.lattice.linsolve import LowRankSolver
+
+
+@numba.njit(cache=True)
+def _arnoldi(V, H, k, w, cs, sn, g, dep_tol) -> int:
+    """Arnoldi step k of GMRES with ``w = A z_k``: modified Gram-Schmidt of ``w`` against
+    ``V[:k+1]`` (in place), column k of ``H``, the previous Givens rotations and a new one;
+    ``g`` is the rotated right-hand side, ``|g[k+1]|`` the residual norm. Returns 0
+    (nothing stored) if ``w`` lies in ``span V[:k+1]`` within ``dep_tol |w|`` (a recycled
+    direction that brings nothing new), 2 on an exact breakdown (``w`` in the span with
+    ``dep_tol = 0``: the solution is in the search space), else 1."""
+    w0 = np.sqrt(np.dot(w, w))
+    for j in range(k + 1):
+        h = np.dot(w, V[j])
+        H[j, k] = h
+        w -= h * V[j]
+    hn = np.sqrt(np.dot(w, w))
+    if dep_tol > 0.0 and hn <= dep_tol * w0:
+        return 0
+    H[k + 1, k] = hn
+    if hn > 0.0:
+        V[k + 1] = w / hn
+    else:
+        V[k + 1] = 0.0
+    for j in range(k):
+        a = H[j, k]
+        c = H[j + 1, k]
+        H[j, k] = cs[j] * a + sn[j] * c
+        H[j + 1, k] = -sn[j] * a + cs[j] * c
+    d = np.hypot(H[k, k], H[k + 1, k])
+    if d == 0.0:  # w = 0: no progress (cannot happen with a nonsingular A)
+        cs[k] = 1.0
+        sn[k] = 0.0
+        return 2
+    cs[k] = H[k, k] / d
+    sn[k] = H[k + 1, k] / d
+    H[k, k] = d
+    H[k + 1, k] = 0.0
+    g[k + 1] = -sn[k] * g[k]
+    g[k] = cs[k] * g[k]
+    return 1 if hn > 0.0 else 2
+
+
+def gmres(psolve, delta, b: np.ndarray, rtol: float, maxit: int):
+    """Right-preconditioned GMRES without restart for ``A x = b``, ``A = M + D``.
+
+    ``psolve(v) = M^-1 v``; ``delta(z) = D z`` (cheap when A and M differ in a few
+    elements: ``A M^-1 v = v + D M^-1 v``). Written here rather than scipy's ``gmres`` to
+    stop on ``|b - A x| <= rtol |b|`` (the Givens residual, equal to the true one in exact
+    arithmetic with right preconditioning) and to count the iterations. Returns
+    ``(x, iterations)``, ``x = None`` if not converged in ``maxit`` iterations.
+    """
+    beta = float(np.linalg.norm(b))
+    if beta == 0.0:
+        return np.zeros_like(b), 0
+    n = len(b)
+    V = np.empty((maxit + 1, n))
+    Z = np.empty((maxit, n))
+    H = np.zeros((maxit + 1, maxit))
+    cs, sn, g = np.zeros(maxit), np.zeros(maxit), np.zeros(maxit + 1)
+    g[0] = beta
+    V[0] = b / beta
+    for k in range(maxit):
+        Z[k] = psolve(V[k])
+        status = _arnoldi(V, H, k, V[k] + delta(Z[k]), cs, sn, g, 0.0)
+        if abs(g[k + 1]) <= rtol * beta or status == 2:
+            y = np.linalg.solve(np.triu(H[: k + 1, : k + 1]), g[: k + 1])
+            return Z[: k + 1].T @ y, k + 1
+    return None, maxit
+
+
+@numba.njit(cache=True)
+def element_matvec_free(pos: np.ndarray, ke: np.ndarray, x: np.ndarray, out: np.ndarray,
+                        sign: float) -> None:
+    """``out += sign sum_e ke_e x`` on free-dof positions ``pos`` (k, 6), -1 = prescribed
+    dof (its row and column left out)."""
+    for q in range(len(pos)):
+        for a in range(6):
+            ra = pos[q, a]
+            if ra < 0:
+                continue
+            acc = 0.0
+            for b in range(6):
+                cb = pos[q, b]
+                if cb >= 0:
+                    acc += ke[q, a, b] * x[cb]
+            out[ra] += sign * acc
+
+
+def element_matrix(dofs: np.ndarray, ke: np.ndarray, ndof: int) -> sp.csr_matrix:
+    """Assembled ``sum_e P_e ke_e P_e^T`` (ndof, ndof)."""
+    rows = np.repeat(dofs, 6, axis=1).ravel()
+    cols = np.tile(dofs, (1, 6)).ravel()
+    return sp.csr_matrix((ke.ravel(), (rows, cols)), shape=(ndof, ndof))
+
+
+class ContactSolver:
+    """``(K + K_c) x = r`` on the free dofs: GMRES preconditioned by a frozen base.
+
+    ``K_c`` is given by its element matrices (contact dofs, 6 x 6 blocks): GMRES applies it
+    as the difference to the base's contacts (:func:`element_matvec_free`) and
+    assembles ``K + K_c`` only to refactorize the base.
+    The base (:class:`LowRankSolver`) holds ``K + K_c`` at its last factorization and is
+    updated exactly for beams removed since (:meth:`remove_beam`); refactorized when GMRES
+    needs more than ``maxit`` iterations or the free-dof set changes. Replaces the session-1
+    rule (factorize ``K + K_c`` at every iteration with many contacts: 3233 factorizations
+    = 130 s of a 190 s run at 2500 particles).
+    """
+
+    def __init__(self, rtol: float = 1e-4, maxit: int = 8, max_rank: int = 150):
+        self.rtol, self.maxit = rtol, maxit
+        self.base = LowRankSolver(max_rank)
+        self.valid = False
+        self.n_iter = 0
+        self.n_solve = 0
+
+    def remove_beam(self, dofs: np.ndarray, ke: np.ndarray) -> None:
+        if self.valid:
+            self.valid = self.base.remove_beam(dofs, ke)
+
+    def invalidate(self) -> None:
+        self.valid = False
+
+    def solve(self, K: sp.csr_matrix, cdofs: np.ndarray, cke: np.ndarray, idx: np.ndarray,
+              r_free: np.ndarray, rtol: float | None = None) -> np.ndarray:
+        """``(K + K_c) x = r`` with ``K_c`` from the element matrices ``cke`` on ``cdofs``;
+        ``idx`` free dofs; GMRES to ``rtol`` (default ``self.rtol``); returns x (nf,)."""
+        rtol = self.rtol if rtol is None else rtol
+        self.n_solve += 1
+        for attempt in range(2):
+            if not self.valid or attempt or len(idx) != len(self.base.idx) \
+                    or np.any(idx != self.base.idx):
+                self.base.refactor(K + element_matrix(cdofs, cke, K.shape[0]), idx)
+                self.valid = True
+                self._bpos, self._bke = self.base.pos[cdofs], cke.copy()
+            # the base is K + K_c(base) exactly (its beam updates follow K), so
+            # (K + K_c) M^-1 v = v + (K_c - K_c(base)) M^-1 v: the product needs the contact
+            # elements only, not K (2500-particle tension, 14000 GMRES iterations: solve
+            # timer 21.1 -> 20.2 s)
+            cpos, bpos, bke = self.base.pos[cdofs], self._bpos, self._bke
+
+            def delta(z, cpos=cpos, bpos=bpos, bke=bke):
+                out = np.zeros(len(z))
+                element_matvec_free(cpos, cke, z, out, 1.0)
+                element_matvec_free(bpos, bke, z, out, -1.0)
+                return out
+
+            x, it = gmres(self.base.solve, delta, r_free, rtol, self.maxit)
+            self.n_iter += it
+            if x is not None:
+                return x
+        return self.base.solve(r_free)  # fresh base = current matrix: exact
