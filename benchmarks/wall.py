@@ -127,6 +127,9 @@ def worker(args: argparse.Namespace) -> None:
                                                             "solve")},
            "setups": sol.counts["setups"], "backsolves": sol.counts["backsolves"],
            "setup_s": round(sol.times["setup"], 2), "backsolve_s": round(sol.times["backsolve"], 2),
+           "reuses": sol.counts["reuses"], "reuse_failures": sol.counts["reuse_failures"],
+           "reuse_iterations": sol.counts["reuse_iterations"],
+           "reuse_s": round(sol.times["reuse"], 2),
            "lu_symbolic": int(comm.allreduce(lu["MatLUFactorSym"] + lu["MatCholFctrSym"],
                                              op=MPI.MAX)),
            "lu_numeric": int(comm.allreduce(lu["MatLUFactorNum"] + lu["MatCholFctrNum"],
@@ -144,10 +147,14 @@ def worker(args: argparse.Namespace) -> None:
     print(f"  iterations: {n_it} in all, {rec['s_per_iteration']} s per iteration")
     ph = rec["phases_s"]
     print("  time (s): " + ", ".join(f"{k} {v}" for k, v in ph.items())
-          + f" [solve = set-up {rec['setup_s']} + back-solves {rec['backsolve_s']}], loop "
+          + f" [solve = set-up {rec['setup_s']} + back-solves {rec['backsolve_s']} + reuse "
+          f"GMRES {rec['reuse_s']}], loop "
           f"{rec['total_s']} (CPU {rec['cpu_s']} on rank 0), build {rec['build_s']}")
     print(f"  linear: {rec['setups']} factorisations / set-ups, {rec['backsolves']} back-solves;"
           f" PETSc LU/Cholesky symbolic {rec['lu_symbolic']}, numeric {rec['lu_numeric']}")
+    print(f"  factor reuse: {rec['reuses']} matrices solved by GMRES on old factors "
+          f"({rec['reuse_iterations']} GMRES iterations), {rec['reuse_failures']} fell back "
+          "to a factorisation")
     print("  time to reach |lambda| >= " + ", ".join(
         f"{k}: {'-' if v is None else f'{v} s'}" for k, v in reach.items()))
     print("JSON " + json.dumps(rec))

@@ -241,27 +241,31 @@ def test_divergence_guard_names_the_reason():
 
 
 def test_auto_restarts_a_runaway_consistent_phase_with_the_secant():
-    """tangent = auto with solver.divergence: when the consistent iterations run away (here
-    divergence = 1.0 makes any growth count: past the bar's peak), the step restarts from
-    its initial iterate with the secant matrix instead of failing. Before the first restart
-    the curve is the consistent one; every step of the history converges."""
-    opts = ["loading.history=[0.0, 0.12]", "loading.max_steps=14", "loading.grow=1.0",
-            "loading.increment=0.01", "loading.max_increment=0.01", "solver.rtol=1e-9",
-            "loading.max_damage_increment=0.0"]
-    ref = build_driver(bar_case(FAST + opts), None)
+    """tangent = auto with solver.divergence under indirect control of the bar's end (through
+    its peak): when the consistent iterations run away (divergence = 1.0 makes any growth
+    count), the step restarts from its initial iterate with the secant matrix instead of
+    failing. A step converges only after a solve from the restart, so every committed step
+    has the monitor on its target and the monitor advances step by step (the restart's
+    iterate, the previous equilibrium, was once accepted as converged: the monitor then
+    stood still while the target advanced). Before the first restart the curve is the
+    consistent one; the whole history converges without cuts."""
+    sets = INDIRECT + ["loading.history=[0.0, 4e-5]", "loading.max_damage_increment=0.0"]
+    ref = build_driver(_force_bar(sets + ["solver.tangent=consistent"]), None)
     ref.run()
-    d = build_driver(bar_case(FAST + opts + ["solver.tangent=auto", "solver.divergence=1.0",
-                                             "solver.secant_max_iterations=400"]), None)
+    d = build_driver(_force_bar(sets + ["solver.tangent=auto", "solver.divergence=1.0"]), None)
     attempts = _record_attempts(d)
     d.run()
     restarts = [r.switched and any(np.diff(r.residuals[:3]) > 0) for r in attempts]
-    assert any(restarts)
-    assert d.rows[-1]["load_factor"] == pytest.approx(0.12) and d.cuts_total == 0
-    lam_restart = d.rows[restarts.index(True)]["load_factor"]  # attempts = steps (no cuts)
-    a = {round(r["load_factor"], 12): r["reaction"] for r in ref.rows}
-    b = {round(r["load_factor"], 12): r["reaction"] for r in d.rows}
+    assert any(restarts) and d.cuts_total == 0
+    u = np.array([r["u_end"] for r in d.rows])
+    target = np.array([r["control"] for r in d.rows])
+    np.testing.assert_allclose(u, target, rtol=0, atol=1e-9 * np.abs(u).max())
+    assert np.all(np.diff(u) > 0) and u[-1] == pytest.approx(4e-5)
+    u_restart = d.rows[restarts.index(True)]["control"]  # attempts = steps (no cuts)
+    a = {round(r["control"], 12): r["reaction"] for r in ref.rows}
+    b = {round(r["control"], 12): r["reaction"] for r in d.rows}
     peak = max(abs(v) for v in a.values())
-    common = [x for x in set(a) & set(b) if x < lam_restart]
+    common = [x for x in set(a) & set(b) if x < u_restart]
     assert len(common) >= 3
     for x in common:
         assert b[x] == pytest.approx(a[x], abs=1e-6 * peak)

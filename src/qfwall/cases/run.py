@@ -214,6 +214,13 @@ SCHEMA = {
                          float, check=in_range(0.0, 1.0)),
         "mumps_icntl_14": Key(200, "MUMPS workspace increase (%)", int, check=positive),
         "krylov_rtol": Key(1e-10, "relative tolerance of GMRES", float, check=positive),
+        "reuse_maxit": Key(0, "mumps: solve a new Newton matrix first by GMRES preconditioned "
+                           "with the last factors, and factorise it only when GMRES needs more "
+                           "than this many iterations (0 = factorise every new matrix)", int,
+                           check=non_negative),
+        "reuse_rtol": Key(1e-5, "factor reuse: GMRES tolerance (true residual relative to the "
+                          "right-hand side)", float,
+                          check=in_range(0.0, 1.0, lo_open=True, hi_open=True)),
     },
     "output": {
         "fields": Key(True, "write fields.xdmf (ParaView)", bool),
@@ -315,7 +322,8 @@ def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
     nns = rigid_body_modes(problem.V) if (sc["linear"] != "mumps" and not problem.system.block) \
         else None
     solver = LinearSolver(comm, sc["linear"], sc["krylov_rtol"], sc["mumps_icntl_14"], nns,
-                          mumps_ordering=sc["mumps_ordering"], mumps_blr=sc["mumps_blr"])
+                          mumps_ordering=sc["mumps_ordering"], mumps_blr=sc["mumps_blr"],
+                          reuse_maxit=sc["reuse_maxit"], reuse_rtol=sc["reuse_rtol"])
     newton = Newton(problem.system, solver, NewtonOptions(
         sc["rtol"], sc["atol"], sc["max_iterations"], sc["line_search"],
         tangent=sc["tangent"], auto_switch=sc["auto_switch"],

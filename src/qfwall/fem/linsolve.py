@@ -1,4 +1,12 @@
-"""Linear solvers for the (non-symmetric) Newton tangent: MUMPS LU, GMRES+GAMG, hypre."""
+"""Linear solvers for the (non-symmetric) Newton tangent: MUMPS LU, GMRES+GAMG, hypre.
+
+MUMPS with ``reuse_maxit > 0`` (factor reuse): a new matrix is first solved by GMRES
+preconditioned with the factors of an earlier one (``PCSetReusePreconditioner``; right
+preconditioning, so the tolerance is on the true residual); only when GMRES does not reach
+``reuse_rtol`` within ``reuse_maxit`` iterations is the matrix factorised. On the wall a
+factorisation costs 20-25 back-substitutions (h = 0.10 m: 0.77 s vs 0.035 s) while the Newton
+matrix changes little from one iteration to the next. PETSc's KSP does the Krylov part; the
+policy (try, then factorise) is what PETSc has no option for."""
 
 from __future__ import annotations
 
@@ -55,7 +63,8 @@ class LinearSolver:
 
     def __init__(self, comm, kind: str = "mumps", rtol: float = 1e-10, mumps_icntl_14: int = 200,
                  near_nullspace: PETSc.NullSpace | None = None, prefix: str = "qfwall_",
-                 mumps_ordering: str = "auto", mumps_blr: float = 0.0):
+                 mumps_ordering: str = "auto", mumps_blr: float = 0.0,
+                 reuse_maxit: int = 0, reuse_rtol: float = 1e-6):
         if kind not in SOLVERS:
             raise ValueError(f"solver.linear = {kind!r}: valid solvers are {', '.join(SOLVERS)}")
         if mumps_ordering not in MUMPS_ORDERINGS:
@@ -64,7 +73,17 @@ class LinearSolver:
         if not 0.0 <= mumps_blr < 1.0:
             raise ValueError(f"solver.mumps_blr = {mumps_blr!r}: give 0 (off) or a dropping "
                              "tolerance in (0, 1), e.g. 1e-8")
+        if reuse_maxit < 0:
+            raise ValueError(f"solver.reuse_maxit = {reuse_maxit!r}: give 0 (off) or a positive "
+                             "number of GMRES iterations")
+        if reuse_maxit and (kind != "mumps" or mumps_blr > 0.0):
+            raise ValueError(f"solver.reuse_maxit = {reuse_maxit}: factor reuse needs "
+                             "solver.linear = 'mumps' with solver.mumps_blr = 0")
+        if not 0.0 < reuse_rtol < 1.0:
+            raise ValueError(f"solver.reuse_rtol = {reuse_rtol!r}: valid is 0 < rtol < 1")
         self.kind = kind
+        self.reuse_maxit, self.reuse_rtol = reuse_maxit, reuse_rtol
+        self.factored = False  # factors of an earlier matrix exist (factor reuse)
         self.ksp = PETSc.KSP().create(comm)
         self.ksp.setOptionsPrefix(prefix)
         self.near_nullspace = near_nullspace
@@ -83,6 +102,14 @@ class LinearSolver:
                 opts[f"{prefix}ksp_type"] = "gmres"
                 opts[f"{prefix}ksp_rtol"] = rtol
                 opts[f"{prefix}ksp_max_it"] = 200
+            if reuse_maxit:
+                opts[f"{prefix}ksp_type"] = "gmres"
+                opts[f"{prefix}ksp_pc_side"] = "right"
+                opts[f"{prefix}ksp_norm_type"] = "unpreconditioned"
+                opts[f"{prefix}ksp_gmres_restart"] = reuse_maxit
+                opts[f"{prefix}ksp_max_it"] = reuse_maxit
+                opts[f"{prefix}ksp_rtol"] = reuse_rtol
+                opts[f"{prefix}ksp_atol"] = 0.0
         else:
             opts[f"{prefix}ksp_type"] = "gmres"
             opts[f"{prefix}ksp_gmres_restart"] = 200
@@ -97,12 +124,19 @@ class LinearSolver:
         self.iterations = 0
         #: factorisations (``solve``: operator set up) and solves with existing factors
         #: (every right-hand side, including those of ``solve``), with their times (s)
-        self.counts = {"setups": 0, "backsolves": 0}
-        self.times = {"setup": 0.0, "backsolve": 0.0}
+        self.counts = {"setups": 0, "backsolves": 0, "reuses": 0, "reuse_failures": 0,
+                       "reuse_iterations": 0}
+        self.times = {"setup": 0.0, "backsolve": 0.0, "reuse": 0.0}
 
     def resolve(self, rhs: list[PETSc.Vec], out: list[PETSc.Vec]) -> bool:
         """Solve with the operator and factors of the last :meth:`solve` (the matrix must
-        not have changed since: PETSc then reuses the factorisation)."""
+        not have changed since). With factor reuse: GMRES on that operator, which is
+        factorised after all if GMRES does not converge."""
+        if self.reuse_maxit:
+            return self._reuse(self._A, rhs, out) or self._factorise(self._A, rhs, out)
+        return self._backsolve(rhs, out)
+
+    def _backsolve(self, rhs: list[PETSc.Vec], out: list[PETSc.Vec]) -> bool:
         t0 = time.perf_counter()
         try:
             for b, x in zip(rhs, out, strict=True):
@@ -112,12 +146,34 @@ class LinearSolver:
                 if self.ksp.getConvergedReason() < 0 or not np.isfinite(x.norm()):
                     raise PETSc.Error(self.ksp.getConvergedReason())
         except PETSc.Error:
-            self.ksp.reset()
-            self.ksp.setFromOptions()
+            self._reset()
             return False
         finally:
             self.times["backsolve"] += time.perf_counter() - t0
         return True
+
+    def _reset(self) -> None:
+        self.ksp.reset()
+        self.ksp.setFromOptions()
+        self.factored = False
+
+    def _reuse(self, A: PETSc.Mat, rhs: list[PETSc.Vec], out: list[PETSc.Vec]) -> bool:
+        """GMRES on ``A`` preconditioned by the existing factors (the PC's reuse flag is on
+        outside :meth:`_factorise`); False, factors kept, when a right-hand side does not
+        converge within ``reuse_maxit`` iterations."""
+        self._A = A
+        self.ksp.setOperators(A)
+        t0 = time.perf_counter()
+        ok = True
+        for b, x in zip(rhs, out, strict=True):
+            self.ksp.solve(b, x)
+            self.counts["reuse_iterations"] += self.ksp.getIterationNumber()
+            if self.ksp.getConvergedReason() <= 0 or not np.isfinite(x.norm()):
+                ok = False
+                break
+        self.times["reuse"] += time.perf_counter() - t0
+        self.counts["reuses" if ok else "reuse_failures"] += 1
+        return ok
 
     def solve(self, A: PETSc.Mat, rhs: list[PETSc.Vec], out: list[PETSc.Vec],
               symmetric: bool = False) -> bool:
@@ -126,25 +182,37 @@ class LinearSolver:
         ``symmetric`` (MUMPS): ``A`` is symmetric (the secant matrix after symmetric
         Dirichlet elimination): LDL^T (``pc_type cholesky``, MUMPS SYM = 2, pivoting)
         instead of LU, ~1.7x faster (wall, h = 0.10). Switching between the two redoes
-        the symbolic analysis once."""
+        the symbolic analysis once. With factor reuse (``reuse_maxit > 0``) the factors of
+        an earlier matrix, LU or LDL^T, are first tried as GMRES preconditioner."""
+        if self.reuse_maxit and self.factored and self._reuse(A, rhs, out):
+            return True
+        return self._factorise(A, rhs, out, symmetric)
+
+    def _factorise(self, A: PETSc.Mat, rhs: list[PETSc.Vec], out: list[PETSc.Vec],
+                   symmetric: bool = False) -> bool:
         if self.near_nullspace is not None:
             A.setNearNullSpace(self.near_nullspace)
+        pc = self.ksp.getPC()
         if self.kind == "mumps":
             A.setOption(PETSc.Mat.Option.SYMMETRIC, symmetric)
-            pc = self.ksp.getPC()
             kind = "cholesky" if symmetric else "lu"
             if pc.getType() != kind:
                 pc.setType(kind)
                 pc.setFactorSolverType("mumps")
+        self._A = A
+        pc.setReusePreconditioner(False)
         self.ksp.setOperators(A)
         t0 = time.perf_counter()
         try:  # the factorisation (LU) or preconditioner set-up, timed apart
             self.ksp.setUp()
         except PETSc.Error:
-            self.ksp.reset()
-            self.ksp.setFromOptions()
+            self._reset()
             return False
         finally:
             self.counts["setups"] += 1
             self.times["setup"] += time.perf_counter() - t0
-        return self.resolve(rhs, out)
+            # from now on a changed matrix keeps these factors (GMRES preconditioner) until
+            # the next explicit factorisation
+            pc.setReusePreconditioner(bool(self.reuse_maxit))
+        self.factored = True
+        return self._backsolve(rhs, out)

@@ -148,6 +148,7 @@ class Newton:
         start = [f.x.array.copy() for f in s.fields] if opt.tangent == "auto" else None
         lam_start = lam
         factored_at = None  # iteration of the last secant factorisation still usable
+        solves = 0  # linear solves since the step's start or the auto restart
         it = -1
         while it < max_it:
             it += 1
@@ -184,6 +185,7 @@ class Newton:
                 for f, a in zip(s.fields, start, strict=True):
                     f.x.array[:] = a
                 lam = lam_start
+                solves = 0  # the start is the last equilibrium: not a solution of this step
                 secant, self.switched = True, True
                 max_it = max(max_it, it + opt.secant_max_iterations)
                 stalls, best = 0, (np.inf, it)
@@ -195,10 +197,12 @@ class Newton:
                                   f"diverged (residual {rnorm:.3g} > {opt.divergence:g} x the "
                                   "first ones)")
             xD = s.bc_increment(lam)
-            # at least one solve per step: a load increment below the tolerance is still
-            # applied (no drift of lambda away from the reaction over many small steps)
+            # at least one solve per step (and since an auto restart): a load increment
+            # below the tolerance is still applied (no drift of lambda away from the
+            # reaction over many small steps), and under indirect control the constraint
+            # holds only after a solve (the restart's iterate is the previous equilibrium)
             tol = max(opt.rtol * scale, opt.atol)
-            if it > 0 and rnorm <= tol:
+            if solves > 0 and rnorm <= tol:
                 self.last_residual = r.copy()
                 self.history.append(res)
                 return StepResult(True, it, lam, res)
@@ -248,6 +252,7 @@ class Newton:
             s.timers["solve"] += time.perf_counter() - t0
             if not ok:
                 return StepResult(False, it, lam, res, "linear solver failed")
+            solves += 1
             du = s.du[0]
             dlam = 0.0
             if control is not None:
