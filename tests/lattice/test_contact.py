@@ -166,3 +166,25 @@ def test_predictor_converges_in_few_iterations_two_particles():
     Fn = 46e9 * cs.S[0] / cs.lc[0]
     assert Fn * cs.nrm[0, 0] - beam[0] == pytest.approx(F, rel=1e-6)
     assert Fn > 0.5 * F  # the contact carries most of the load (beam is soft)
+
+
+def test_sliver_tangent_with_the_depth_scaled_step():
+    """A sliver overlap (1e-11 m deep, thinner than the default step 1e-8 l_p = 2e-11 m):
+    with the step scaled to 1e-2 of the depth (the solver's ``depth_step``) the normal
+    column of the linearisation is the analytic ``-dF/du = E L_c / l_c`` of eq. 2.2-2.3
+    (the overlap widens by du over the full face L_c); the default step halves it
+    (the "-h" evaluation loses the overlap)."""
+    depth, lc, E = 1e-11, 0.002, 46e9
+    X = np.array([[0.0, 0.0], [0.002 - depth, 0.0]])  # faces x = 0.001 overlap by depth
+    u = np.zeros((2, 3))
+    verts, nv = _verts(2)
+    (S, Lc, n, C), _ = _contact(X, u, u, E=E, mu=10.0, lc=lc)
+    assert S == pytest.approx(depth * 0.002, rel=1e-3)
+    h = 1e-8 * lc
+    args = (X, u, u, verts, nv, np.array([0]), np.array([1]), np.array([lc]), np.zeros(1),
+            np.zeros(1), E, 10.0, h, h / lc, 0.0, None)
+    exact = E * 0.002 / lc  # d(S)/d(u_0x) = face length, L_c ~ face length
+    scaled = contact_jacobians(*args, np.array([1e-2 * S / Lc / h]))[0]
+    assert scaled[0, 0] == pytest.approx(exact, rel=1e-3)
+    plain = contact_jacobians(*args)[0]
+    assert plain[0, 0] < 0.8 * exact

@@ -9,11 +9,13 @@ Rooms
   thresholds and the criterion ``P = eps/eps_cr + |dtheta|/theta_cr`` (eq. 2.24, 2.26);
 * :mod:`~qfwall.lattice.contact` - broad phase (grid of 2 l_p), convex polygon intersection,
   normal/friction forces (eq. 2.2-2.7) and the contact predictor (eq. 2.15-2.19), in Numba;
+* :mod:`~qfwall.lattice.detect` - Verlet candidate list and cached narrow phase;
 * :mod:`~qfwall.lattice.linsolve` - one sparse LU plus Woodbury updates for removed beams;
-  GMRES preconditioned by a frozen LU of lattice + contacts;
-* :mod:`~qfwall.lattice.solver` - event-driven saw-tooth while no contact is active,
-  implicit predictor-corrector with relaxation (eq. 2.20) otherwise, independent groups,
-  energies E_tot, E_F (eq. 3.1), E_mu (eq. 3.2), E_E;
+* :mod:`~qfwall.lattice.krylov` - GMRES preconditioned by a frozen LU of lattice + contacts;
+* :mod:`~qfwall.lattice.solver` - increment driver: saw-tooth removals, independent groups,
+  energies E_tot, E_F (eq. 3.1), E_mu (eq. 3.2), E_E; event-driven while no contact is
+  active (:mod:`~qfwall.lattice.events`), otherwise the implicit predictor-corrector with
+  relaxation (eq. 2.20) of :mod:`~qfwall.lattice.newton`;
 * :mod:`~qfwall.lattice.virtual` - the virtual tests (tension/compression with k_p, cyclic
   with the rotation of eq. 3.4, simple shear, biaxial, three-point bending);
 * :mod:`~qfwall.lattice.run` / :mod:`~qfwall.lattice.campaign` - one realization, campaigns.

@@ -330,7 +330,7 @@ def contact_forces(X, u, du, ci, cj, S, Lc, nrm, C, lc, ut0, dus0, E, mu, ndof):
 
 @numba.njit(cache=True)
 def contact_jacobians(X, u, du, verts, nverts, ci, cj, lc, ut0, dus0, E, mu, h, h_theta,
-                      area_tol=0.0, status=None):
+                      area_tol=0.0, status=None, h_scale=None):
     """Consistent linearisation ``-d f_c / d u`` of each contact on its 6 dofs (k, 6, 6).
 
     Central differences of the whole contact law of eq. 2.2-2.7 (intersection polygon,
@@ -353,6 +353,10 @@ def contact_jacobians(X, u, du, verts, nverts, ci, cj, lc, ut0, dus0, E, mu, h, 
     it left more equilibria unconverged (l_p = 5 mm: 75 against 41; l_p = 10 mm: 10 and 10),
     as Newton with one-sided tangents alternates across the slip limit while the averaged
     tangent acts as a regularised slip limit there.
+
+    ``h_scale`` (k,) multiplies both steps per contact (None: 1); the solver passes
+    ``min(1, 1e-2 d / h)`` with ``d = S_r / L_c`` the mean overlap depth, see
+    :meth:`qfwall.lattice.newton.PredictorCorrector._jacobian`.
     """
     m = len(ci)
     out = np.zeros((m, 6, 6))
@@ -370,6 +374,8 @@ def contact_jacobians(X, u, du, verts, nverts, ci, cj, lc, ut0, dus0, E, mu, h, 
             p = i if a < 3 else j
             c = a % 3
             hc = h if c < 2 else h_theta
+            if h_scale is not None:
+                hc *= h_scale[q]
             for sgn in (1.0, -1.0):
                 up[p, c] = u[p, c] + sgn * hc
                 dup[p, c] = du[p, c] + sgn * hc

@@ -62,12 +62,13 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from qfwall.lattice.beams import BeamNetwork, criterion
-from qfwall.lattice.contact import ContactSet, contact_forces, contact_jacobians
+from qfwall.lattice.contact import ContactSet
 from qfwall.lattice.detect import ContactDetector
 from qfwall.lattice.events import EventDriven
 from qfwall.lattice.krylov import ContactSolver
 from qfwall.lattice.linsolve import LowRankSolver
 from qfwall.lattice.mesh import Lattice
+from qfwall.lattice.newton import PredictorCorrector, _lookup
 
 
 @dataclass
@@ -109,6 +110,8 @@ class SolverOptions:
     gmres_rtol: float = 3e-3
     gmres_forcing: float = 0.5
     gmres_maxit: int = 8
+    flip_average: bool = True
+    depth_step: bool = True
 
 
 COLUMNS = (
@@ -117,22 +120,7 @@ COLUMNS = (
 )
 
 
-def _lookup(sorted_keys: np.ndarray, keys: np.ndarray, *values: np.ndarray):
-    """Values of ``keys`` in the committed history (0 for keys not present)."""
-    if len(sorted_keys) == 0 or len(keys) == 0:
-        return tuple(np.zeros(len(keys)) for _ in values)
-    pos = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
-    old = sorted_keys[pos] == keys
-    return tuple(np.where(old, v[pos], 0.0) for v in values)
-
-
-def _status(Ft: np.ndarray, dus: np.ndarray, dus0: np.ndarray) -> np.ndarray:
-    """Stick (0) / slip (1: F_t > 0, 2: F_t < 0) of each contact from its return mapping
-    (a slipping contact has updated its slip)."""
-    return np.where(dus != dus0, np.where(Ft > 0, 1, 2), 0).astype(np.int64)
-
-
-class Solver(EventDriven):
+class Solver(EventDriven, PredictorCorrector):
     """State and algorithm of one realization (see module docstring)."""
 
     def __init__(self, lattice: Lattice, material, problem: Problem, seed, options=None):
@@ -191,6 +179,7 @@ class Solver(EventDriven):
         self._nptr = np.r_[0, np.cumsum(np.bincount(ends, minlength=n))]
         self.n_events = self.n_states = self.n_nonlinear = 0
         self.n_backtracks = 0
+        self.n_flips = 0
 
     # ------------------------------------------------------------------ helpers
     def free(self) -> np.ndarray:
@@ -199,153 +188,6 @@ class Solver(EventDriven):
     def _bonded(self) -> np.ndarray:
         """Beams that exclude contact between their particles (intact, stiffness > 0)."""
         return self.net.intact & (self.net.scale > 0)
-
-    def _solve(self, r: np.ndarray, free: np.ndarray, u: np.ndarray, cs: ContactSet | None,
-               res: float = 0.0):
-        """Predictor solve ``K~ du = r`` on the free dofs (lattice + contact predictor).
-
-        With contacts the solve is iterative (GMRES); its relative tolerance is the
-        inexact-Newton forcing term ``clip(gmres_forcing tol / res, gmres_rtol, 0.1)``: a
-        step has to reduce the residual by ``tol / res`` at most to converge, so a linear
-        solve far more accurate than that is wasted (the equilibrium test is unchanged).
-        Measured on the 2500-particle tension test (seed 0): gmres_rtol 1e-4 / 1e-3 / 3e-3 /
-        1e-2: 33.7 / 31.0 / 29.7 / 29.9 s CPU, 4314 / 4388 / 4531 / 4741 predictor
-        iterations, 227 / 172 / 151 / 127 refactorizations (fewer GMRES failures). A
-        failed GMRES (more than ``gmres_maxit`` iterations) refactorizes the base: at
-        gmres_rtol 3e-3, gmres_maxit 3 / 4 / 5 / 8 / 12 gave 31.0 / 30.3 / 29.6 / 32.0 /
-        31.9 s CPU (458 / 332 / 265 / 151 / 86 refactorizations; 3 left one equilibrium
-        unconverged), but 5 instead of 8 made the cyclic demo (l_p = 5 mm) slower, 56 s
-        against 52 s (984 against 567 refactorizations), and the 4-realization campaign
-        37.0 s against 34.4 s per realization (CPU times on a shared machine, +-3 s): 8 kept.
-        """
-        t0 = time.perf_counter()
-        idx = np.flatnonzero(free)
-        if cs is not None and len(cs):
-            xc = self.L.centres + u.reshape(-1, 3)[:, :2]
-            dofs, ke = cs.element_matrices(self.mat.E_bar, xc)
-            rtol = self.opt.gmres_rtol
-            if res > 0.0:
-                rtol = min(max(self.opt.gmres_forcing * self.opt.tol / res, rtol), 0.1)
-            x = self.cls.solve(self._K, dofs, ke, idx, r[idx], rtol)
-        else:
-            x = self._lattice_solver(idx).solve(r[idx])
-        self.timers["solve"] += time.perf_counter() - t0
-        return idx, x
-
-    def _lattice_solver(self, idx: np.ndarray) -> LowRankSolver:
-        """The lattice-only solver, up to date: refactorized if needed, else the beams
-        removed since its last use recorded in one batch (while contacts are active it is
-        not used and the removals wait, saving one 3-column solve per removal)."""
-        ls = self.ls
-        if ls.lu is None or self._refactor or len(idx) != len(ls.idx) \
-                or (self._ls_pending and not ls.remove_beams(self._ls_pending)):
-            ls.refactor(self._K, idx)
-            self._refactor = False
-        self._ls_pending = []
-        return ls
-
-    def _forces(self, u: np.ndarray, u_commit: np.ndarray):
-        """Internal forces (beams + contacts) and the contact trial state at ``u``."""
-        f = self._K @ u
-        self._fc_norm = 0.0
-        if not self.opt.contact:
-            return f, None
-        t0 = time.perf_counter()
-        cs = self.detector.detect(u.reshape(-1, 3), self.active, self._bonded())
-        keys = cs.keys(self.n)
-        ut0, dus0 = _lookup(self.c_keys, keys, self.c_ut, self.c_dus)
-        du = (u - u_commit).reshape(-1, 3)
-        fc, Fn, Ft, ut, dus = contact_forces(
-            self.L.centres, u.reshape(-1, 3), du, cs.ci, cs.cj, cs.S, cs.Lc, cs.nrm, cs.C,
-            cs.lc, ut0, dus0, self.mat.E_bar, self.mat.mu, self.ndof,
-        )
-        # slipping contacts: no tangential stiffness in the predictor (their F_t = mu F_n)
-        cs.tfac = np.where(np.abs(Ft) >= self.mat.mu * Fn * (1 - 1e-9), self.opt.slip_kt, 1.0)
-        if self.opt.predictor == "consistent" and len(cs):
-            # evaluated only if a predictor solve follows (not at the converged iterate)
-            h = 1e-8 * self.L.l_p
-            status = _status(Ft, dus, dus0) if self.opt.frozen_status else None
-            cs.jacobian = lambda: contact_jacobians(
-                self.L.centres, u.reshape(-1, 3), du, self.L.verts, self.L.nverts, cs.ci,
-                cs.cj, cs.lc, ut0, dus0, self.mat.E_bar, self.mat.mu, h, h / self.L.l_p,
-                self.detector.area_tol, status)
-        self._fc_norm = float(np.linalg.norm(fc))
-        self.timers["contact"] += time.perf_counter() - t0
-        # fc is the force exerted ON the particles: it enters the internal forces with "-"
-        return f - fc, (cs, keys, Fn, Ft, ut, dus)
-
-    def equilibrium(self, u: np.ndarray, u_commit: np.ndarray, F_ext: np.ndarray):
-        """Predictor–corrector at fixed load (eq. 2.10–2.20); returns (u, f_int, trial, it, res).
-
-        Relaxation (eq. 2.20): ``h`` is halved for the next step when the relative residual
-        grows by more than ``relax_tol``, or (below that level, where eq. 2.20 never acts) by
-        the relative margin ``relax_rel``; a step that multiplies the residual by more than
-        ``relax_back`` is taken back (restart from the last accepted iterate along the same
-        predicted direction with ``h / 2``, no new linear solve). ``h`` doubles again after
-        ``relax_recover`` successive decreases. Measured on the cyclic demo at l_p = 10 mm
-        (seed 0): no contact changed status (open/closed, stick/slip) in the unconverged
-        equilibria; the residual cycled with a fixed status - below 1e-4 a 2-cycle
-        8e-6 <-> 1.1e-5 at h = 1 went on unchecked for 200 iterations, and a full step on
-        sliver contacts between nearly parallel crack faces (S_r x7.5 in one step) threw
-        the residual from 4e-4 to 5e-2. Unconverged equilibria 24 -> 10 (12 with every
-        growing step taken back, which also changed E_mu: rejected). An equilibrium without
-        a new smallest residual for ``stall_iter`` iterations stops (not converged).
-        """
-        free = self.free()
-        h = 1.0
-        floor = self.mat.E_bar * self.mat.thickness * self.L.l_p * 1e-12
-        acc = None  # last accepted iterate: (u, res, idx, x)
-        best, it_best = np.inf, 0
-        n_down = 0
-        for it in range(self.opt.max_iter + 1):
-            f_int, trial = self._forces(u, u_commit)
-            r = np.where(free, F_ext - f_int, 0.0)
-            f_ext = np.where(free, F_ext, f_int)
-            # reference: the external forces (spec), or the contact forces when larger - once
-            # the specimen has separated the reactions vanish while wedged particles keep
-            # self-equilibrated contact forces, and 1e-7 of a vanishing reaction is below
-            # the float64 resolution of those forces (measured: equilibria stuck at 1e-6)
-            ref = max(np.linalg.norm(f_ext), self._fc_norm, floor)
-            res = np.linalg.norm(r) / ref
-            if self.debug:
-                nc = len(trial[0]) if trial is not None else 0
-                print(f"    it {it} res {res:.3e} h {h} contacts {nc} |u| {np.abs(u).max():.3e}")
-            if res < best:
-                best, it_best = res, it
-            # stagnation: no new best residual for stall_iter iterations - stop there (the
-            # equilibrium is counted as not converged, as at max_iter). Session 2 measured
-            # (seed 100, 2500-particle tension) every increment after separation stalled at
-            # 7e-7 .. 1e-6: that floor was roundoff in the contact areas, removed in session
-            # 3 (contact._geometry); the stalls left come from contacts opening/closing.
-            stalled = it - it_best >= self.opt.stall_iter
-            if res < self.opt.tol or it == self.opt.max_iter or stalled:
-                if res >= self.opt.tol:
-                    self.not_converged += 1
-                return u, f_int, trial, it, res
-            if acc is not None:
-                res_acc = acc[1]
-                if res > self.opt.relax_back * res_acc and h > self.opt.h_min:
-                    # blow-up: take the step back, retry with h / 2 along the same direction
-                    h = max(0.5 * h, self.opt.h_min)
-                    n_down = 0
-                    u = acc[0].copy()
-                    u[acc[2]] += h * acc[3]
-                    self.n_backtracks += 1
-                    continue
-                if (res - res_acc > self.opt.relax_tol
-                        or res > res_acc * (1.0 + self.opt.relax_rel)):
-                    h = max(0.5 * h, self.opt.h_min)
-                    n_down = 0
-                elif res < res_acc:
-                    n_down += 1
-                    if n_down >= self.opt.relax_recover and h < 1.0:
-                        h = min(2.0 * h, 1.0)
-                        n_down = 0
-            idx, x = self._solve(r, free, u, trial[0] if trial is not None else None, res)
-            acc = (u, res, idx, x)
-            u = u.copy()
-            u[idx] += h * x
-        raise AssertionError("unreachable")
 
     def _still_linked(self, b: int) -> bool:
         """True if the ends of the removed beam ``b`` keep a common bonded neighbour: the

@@ -128,6 +128,10 @@ DOCS = {
                          "gmres_rtol, 0.1) (inexact Newton; 0 = always gmres_rtol)",
         "gmres_maxit": "contact solves: GMRES iterations before the preconditioner (a frozen "
                        "factorization) is refactorized",
+        "flip_average": "contacts that changed between stick and slip twice in an "
+                        "equilibrium get the mean of the two tangents (anti-cycling)",
+        "depth_step": "contact tangent: finite-difference step at most 1/100 of the overlap "
+                      "depth S_r / L_c (false: 1e-8 l_p for every contact)",
         "event_driven": "without active contact, jump to the load where the next beam reaches"
                         " P = 1 (exact saw-tooth; false: equilibrium at every increment end)",
     },
