@@ -71,3 +71,29 @@ def test_case_errors():
     with pytest.raises(CaseError, match="element"):
         fem_checks.resolve_case({"mesh": {"kind": "box", "length": [1, 1, 1]},
                                  "rebar": {"element": "beam"}})
+
+
+@pytest.mark.parametrize("element", ["truss", "timoshenko"])
+def test_secant_newton_keeps_the_elastic_steel_matrix(element):
+    """System -> coupling plumbing of ``rebar.secant_steel``: with the concrete's secant Newton
+    matrix a yielding bar is assembled with E (initial stiffness: a linear fixed point, here at
+    the rate 1 - (k_c + Et A/L) / (k_c + E A/L) ~ 0.5 with the concrete as stiff as the bar),
+    with ``tangent`` with Et (Newton on the steel: a few iterations); the equilibria are the
+    same (the residual does not depend on the matrix)."""
+    from qfwall.cases.run import run_case
+
+    Ec = fem_checks.ST.E * fem_checks.A / 0.04  # k_c = E_c A_c / L = E A / L (A_c = 0.04 m^2)
+    F = 2 * 620e6 * fem_checks.A  # the bar carries about half: well past fy
+    runs = {}
+    for steel in ("elastic", "tangent"):
+        case = fem_checks.box_case(element, [F, 0.0, 0.0], [0.0, 1.0], 1.0)
+        case["materials"]["soft"]["E"] = Ec
+        case["solver"].update(tangent="secant", secant_max_iterations=400)
+        case["rebar"]["secant_steel"] = steel
+        drv = run_case(case, None)
+        assert drv.rows[-1]["load_factor"] == pytest.approx(1.0) and drv.cuts_total == 0
+        assert drv.rows[-1]["w_steel_dissipation"] > 0  # the bar yielded
+        runs[steel] = drv.rows[-1]
+    el, tg = runs["elastic"], runs["tangent"]
+    assert el["u_tip_x"] == pytest.approx(tg["u_tip_x"], rel=1e-7)
+    assert el["newton_iterations"] > 10 and tg["newton_iterations"] < el["newton_iterations"] / 3
