@@ -69,9 +69,11 @@ def _max_move(u, u_ref, radius, active) -> float:
 
 
 @numba.njit(cache=True)
-def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, use, gap, u_gap, area_tol):
-    """:func:`qfwall.lattice.contact.narrow_phase` over the candidates ``use`` (bool mask),
-    skipping the pairs that provably stay apart.
+def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, beam, active, bonded, gap, u_gap,
+                        area_tol):
+    """:func:`qfwall.lattice.contact.narrow_phase` over the candidates that may touch
+    (both particles ``active``, ``beam`` index -1 or not ``bonded``), skipping the pairs that
+    provably stay apart.
 
     For a pair found apart, ``gap[q]`` stores a lower bound of the distance of the two
     polygons (:func:`_sat_gap`) and ``u_gap[q]`` the dofs of i and j at that moment. The
@@ -84,10 +86,10 @@ def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, use, gap, u_gap, ar
     keep, S, Lc, nrm, C, P, Q, R = _pair_buffers(len(pi))
     k = 0
     for q in range(len(pi)):
-        if not use[q]:
-            continue
         i = pi[q]
         j = pj[q]
+        if not (active[i] and active[j]) or (beam[q] >= 0 and bonded[beam[q]]):
+            continue
         if gap[q] > 0.0:
             dx = (u[i, 0] - u_gap[q, 0]) - (u[j, 0] - u_gap[q, 3])
             dy = (u[i, 1] - u_gap[q, 1]) - (u[j, 1] - u_gap[q, 4])
@@ -165,12 +167,9 @@ class ContactDetector:
         """Contacts at ``u`` (n, 3); ``bonded`` (nb,) bool: beams that exclude contact."""
         if not self._valid(u, active):
             self._build(u, active)
-        b = self.beam
-        use = active[self.pi] & active[self.pj]
-        use &= (b < 0) | ~bonded[np.maximum(b, 0)]
         keep, S, Lc, nrm, C = narrow_phase_cached(
-            self.X, u, self.verts, self.nverts, self.radius, self.pi, self.pj, use, self.gap,
-            self.u_gap, self.area_tol)
+            self.X, u, self.verts, self.nverts, self.radius, self.pi, self.pj, self.beam,
+            active, bonded, self.gap, self.u_gap, self.area_tol)
         ci, cj = self.pi[keep], self.pj[keep]
         lc = 2.0 / (1.0 / self.D[ci] + 1.0 / self.D[cj])
         # effective area S_r - S_tol: the normal force E S / l_c then starts from 0 at the

@@ -68,7 +68,8 @@ class LowRankSolver:
         self.m = 0  # removed-beam columns: rows (m, 6) free positions, vals (m, 6), Z, c
         self.U_rows = np.zeros((self.max_rank, 6), np.int64)
         self.U_vals = np.zeros((self.max_rank, 6))
-        self.Z = np.empty((len(free_idx), self.max_rank))
+        # column-major: Z[:, :m] @ w reads one contiguous block (m = 40: 62 against 127 us)
+        self.Z = np.empty((len(free_idx), self.max_rank), order="F")
         self.c = np.zeros(self.max_rank)
         self._cap = None  # LU of the capacitance matrix for the current m
         self.n_factor += 1
