@@ -68,13 +68,16 @@ def main() -> None:
               f"{sc['n_beams']} beams, "
               f"{len(r.curves['step']) - 1} steps to eps = {a.eps:g}: {wall:.1f} s wall, "
               f"{cpu:.1f} s CPU (goal <= 20 s); load average {os.getloadavg()[0]:.1f}")
-        print("  timers: " + ", ".join(f"{k} {v:.1f} s" for k, v in r.timers.items()))
+        print("  timers (wall): " + ", ".join(f"{k} {v:.1f} s" for k, v in r.timers.items())
+              + f"; {sc['lu_solves']} triangular solves "
+              f"({1e3 * r.timers['lu_solve'] / max(sc['lu_solves'], 1):.2f} ms each)")
         print(f"  broken beams {sc['n_broken']}, max contacts {r.curves['n_contacts'].max()}, "
               f"not converged equilibria {sc['not_converged']}")
         print(f"  event-driven removals {sc['n_events']}, increments with contacts "
               f"{sc['n_nonlinear_steps']}, predictor-corrector iterations {sc['iterations']}, "
               f"GMRES iterations {sc['gmres_iterations']}, factorizations "
-              f"{sc['factorizations']}, relaxation take-backs {sc['backtracks']}")
+              f"{sc['factorizations']}, relaxation take-backs {sc['backtracks']}, "
+              f"anti-cycling tangents {sc['anti_cycling_tangents']}")
         print(f"  E = {sc['E'] / 1e9:.2f} GPa, nu = {sc['nu']:.3f} (thesis 37 GPa, 0.21), "
               f"E_nominal = {sc['E_nominal'] / 1e9:.2f} GPa")
         print(f"  peak {sc['peak'] / 1e6:.3f} MPa at eps {sc['x_at_peak']:.3g}, "

@@ -57,6 +57,8 @@ class LowRankSolver:
         self.idx = np.zeros(0, np.int64)
         self.n_factor = 0
         self.t_factor = 0.0
+        self.n_lu_solve = 0  # triangular solves (columns) and their time
+        self.t_lu_solve = 0.0
         self.m = 0
 
     def refactor(self, K: sp.csr_matrix, free_idx: np.ndarray) -> None:
@@ -104,7 +106,10 @@ class LowRankSolver:
             self.U_vals[sl] = V.T
             self.c[sl] = c
             a += len(c)
+        t0 = time.perf_counter()
         self.Z[:, self.m:self.m + k] = self.lu.solve(U)
+        self.t_lu_solve += time.perf_counter() - t0
+        self.n_lu_solve += k
         self.m += k
         self._cap = None
         return True
@@ -121,7 +126,10 @@ class LowRankSolver:
 
     def solve(self, r_free: np.ndarray) -> np.ndarray:
         """``K^{-1} r`` on the free dofs; ``r_free`` (nf,) or (nf, k)."""
+        t0 = time.perf_counter()
         y = self.lu.solve(r_free)
+        self.t_lu_solve += time.perf_counter() - t0
+        self.n_lu_solve += 1 if r_free.ndim == 1 else r_free.shape[1]
         m = self.m
         if m == 0:
             return y

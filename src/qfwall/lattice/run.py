@@ -90,9 +90,14 @@ def run_test(spec: TestSpec | dict, seed: int, keep_lattice: bool = True, callba
         "iterations": int(np.sum(curves["iterations"])),
         "gmres_iterations": solver.cls.n_iter,
         "factorizations": solver.ls.n_factor + solver.cls.base.n_factor,
+        "lu_solves": solver.ls.n_lu_solve + solver.cls.base.n_lu_solve,
+        "anti_cycling_tangents": solver.n_flips,
     }
     sc.update(_elastic(solver.elastic, info, spec))
     timers = dict(solver.timers, mesh=t_mesh, total=time.perf_counter() - t0)
+    # parts of "solve": SuperLU factorizations and triangular solves
+    timers["lu_factor"] = solver.ls.t_factor + solver.cls.base.t_factor
+    timers["lu_solve"] = solver.ls.t_lu_solve + solver.cls.base.t_lu_solve
     sc["elapsed"] = timers["total"]
     sc["cpu"] = time.process_time() - c0
     pairs = np.column_stack((solver.contacts.ci, solver.contacts.cj))
