@@ -3,8 +3,8 @@ contact geometry does not depend on where the specimen sits (no roundoff floor).
 
 import numpy as np
 
-from qfwall.lattice.contact import narrow_phase
 from qfwall.lattice.detect import ContactDetector
+from qfwall.lattice.geometry import narrow_phase
 from qfwall.lattice.run import make_lattice
 from qfwall.lattice.spec import from_dict
 

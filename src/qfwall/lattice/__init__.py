@@ -7,8 +7,10 @@ Rooms
   outline (notches), beams = Delaunay edges with their shared Voronoi edge (§2.3.1);
 * :mod:`~qfwall.lattice.beams` - Euler-Bernoulli frame elements (eq. 2.12-2.14), Weibull
   thresholds and the criterion ``P = eps/eps_cr + |dtheta|/theta_cr`` (eq. 2.24, 2.26);
-* :mod:`~qfwall.lattice.contact` - broad phase (grid of 2 l_p), convex polygon intersection,
-  normal/friction forces (eq. 2.2-2.7) and the contact predictor (eq. 2.15-2.19), in Numba;
+* :mod:`~qfwall.lattice.geometry` - broad phase (grid of 2 l_p), convex polygon
+  intersection, in Numba;
+* :mod:`~qfwall.lattice.contact` - normal/friction forces (eq. 2.2-2.7), their consistent
+  linearisation and the contact predictor (eq. 2.15-2.19), in Numba;
 * :mod:`~qfwall.lattice.detect` - Verlet candidate list and cached narrow phase;
 * :mod:`~qfwall.lattice.linsolve` - one sparse LU plus Woodbury updates for removed beams;
 * :mod:`~qfwall.lattice.krylov` - GMRES preconditioned by a frozen LU of lattice + contacts;

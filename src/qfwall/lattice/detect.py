@@ -5,9 +5,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from qfwall.lattice.contact import (
+from qfwall.lattice.contact import ContactSet
+from qfwall.lattice.geometry import (
     _BUF,
-    ContactSet,
     _geometry,
     _keep_pair,
     _pair_buffers,
@@ -71,7 +71,7 @@ def _max_move(u, u_ref, radius, active) -> float:
 @numba.njit(cache=True)
 def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, beam, active, bonded, gap, u_gap,
                         area_tol):
-    """:func:`qfwall.lattice.contact.narrow_phase` over the candidates that may touch
+    """:func:`qfwall.lattice.geometry.narrow_phase` over the candidates that may touch
     (both particles ``active``, ``beam`` index -1 or not ``bonded``), skipping the pairs that
     provably stay apart.
 

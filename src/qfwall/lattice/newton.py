@@ -200,7 +200,7 @@ class PredictorCorrector:
             # equilibrium is counted as not converged, as at max_iter). Session 2 measured
             # (seed 100, 2500-particle tension) every increment after separation stalled at
             # 7e-7 .. 1e-6: that floor was roundoff in the contact areas, removed in session
-            # 3 (contact._geometry); the stalls left come from contacts opening/closing.
+            # 3 (geometry._geometry); the stalls left come from contacts opening/closing.
             stalled = it - it_best >= self.opt.stall_iter
             if res < self.opt.tol or it == self.opt.max_iter or stalled:
                 if res >= self.opt.tol:
