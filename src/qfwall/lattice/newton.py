@@ -137,7 +137,10 @@ class PredictorCorrector:
         (l_p = 10 mm): sliver contacts with S_r ~ 1e-13 m^2, L_c ~ 1e-2 m are ~1e-11 m deep,
         below h = 1e-10 m, so the "-h" evaluations lost the overlap and the tangent was off
         by ~2; the equilibria then stalled at residuals ~2e-3 with a fixed contact set and
-        status."""
+        status. 8 tension realizations (l_p = 4 mm, seeds 1000-1007): unconverged equilibria
+        335 / 1170 / 968 / 41 with neither / the mean tangent only / the depth step only /
+        both (one realization: 294 / 1120 / 908 / 6). Forward instead of central
+        differences (5 instead of 8 evaluations per contact) gave 690: rejected."""
         X, verts, nv = self.L.centres, self.L.verts, self.L.nverts
         E, mu = self.mat.E_bar, self.mat.mu
         h = 1e-8 * self.L.l_p

@@ -39,17 +39,19 @@ consecutive equilibrium states; ``E_F`` by Rinaldi & Lai (eq. 3.1) between the s
 ``E_mu`` = sum over contacts of ½(F_t^{n+1} + F_t^n) Δδu_s (eq. 3.2);
 ``E_E = E_tot - E_F - E_mu``.
 
-Linear solves (:mod:`qfwall.lattice.linsolve`): ``LowRankSolver`` (one LU of the lattice
-matrix, beam removals as rank-3 Woodbury updates) without contact; ``ContactSolver``
-(GMRES preconditioned by a frozen LU of lattice + contacts, contacts applied element by
-element, inexact-Newton tolerance, see :meth:`Solver._solve`) with contacts.
+Linear solves (:mod:`~qfwall.lattice.linsolve`, :mod:`~qfwall.lattice.krylov`):
+``LowRankSolver`` (one LU of the lattice matrix, beam removals as rank-3 Woodbury updates)
+without contact; ``ContactSolver`` (GMRES preconditioned by a frozen LU of lattice +
+contacts, contacts applied element by element, inexact-Newton tolerance, see
+:meth:`~qfwall.lattice.newton.PredictorCorrector._solve`) with contacts.
 
-Where the time goes (2500-particle tension to eps = 3e-3, seed 0, session 3, cProfile):
-1498 increments with contacts, 2378 equilibria, 4530 predictor iterations, 14044 GMRES
-iterations = SuperLU triangular solves (0.74 ms each: 11.0 s), 151 refactorizations
-(18 ms: 2.7 s), Woodbury/GMRES bookkeeping ~3 s, beam-removal updates 1.6 s, contact
-linearisation (central differences) 1.9 s, detection 2.2 s; 28 s CPU without the profiler
-(49 s with the code at the start of session 3, same machine and load).
+Where the time goes (2500-particle tension to eps = 3e-3, seed 0, session 4, machine load
+~6): 28.2 s CPU (the session-3 code 30.9 s in the same conditions): 1498 increments with
+contacts, 2378 equilibria, 4749 predictor iterations, 14883 GMRES iterations; 17485
+SuperLU triangular solves (0.71 ms each: 12.4 s) and 154 factorizations (3.4 s) are 56 %;
+contact linearisation ~2.4 s, detection ~1.8 s, Woodbury corrections ~2 s, sparse
+products K u ~1.2 s, GMRES bookkeeping ~1.1 s. Session 4 removed shapely from the Verlet
+rebuild (1.0 s) and from the mesh (0.9 s).
 """
 
 from __future__ import annotations
