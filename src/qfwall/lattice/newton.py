@@ -140,7 +140,10 @@ class PredictorCorrector:
         status. 8 tension realizations (l_p = 4 mm, seeds 1000-1007): unconverged equilibria
         335 / 1170 / 968 / 41 with neither / the mean tangent only / the depth step only /
         both (one realization: 294 / 1120 / 908 / 6). Forward instead of central
-        differences (5 instead of 8 evaluations per contact) gave 690: rejected."""
+        differences (5 instead of 8 evaluations per contact) gave 690: rejected. Reusing
+        a contact's tangent while its particles moved by less than 1e-3 (1e-2) of its
+        overlap depth (20 % (57 %) of the evaluations on the tension test, seed 0) saved no
+        measurable time (4752 (5256) against 4749 predictor iterations): rejected."""
         X, verts, nv = self.L.centres, self.L.verts, self.L.nverts
         E, mu = self.mat.E_bar, self.mat.mu
         h = 1e-8 * self.L.l_p
