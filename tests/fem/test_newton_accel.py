@@ -269,3 +269,29 @@ def test_auto_restarts_a_runaway_consistent_phase_with_the_secant():
     assert len(common) >= 3
     for x in common:
         assert b[x] == pytest.approx(a[x], abs=1e-6 * peak)
+
+
+def test_backtracking_keeps_the_equilibria_and_the_prescribed_displacement():
+    """solver.backtrack: halving increments that made the residual grow (consistent Newton
+    through the bar's peak, displacement control) changes neither the equilibria nor the
+    prescribed end displacement (the constrained rows keep their full increment: a residual
+    on the free rows alone would accept them unmet)."""
+    sets = FAST + ["loading.history=[0.0, 0.16]", "loading.increment=0.02",
+                   "loading.max_increment=0.02", "loading.grow=1.0", "solver.rtol=1e-8",
+                   "solver.tangent=consistent", "loading.max_damage_increment=0.0",
+                   "loading.stop_fraction=0.0"]
+    plain = build_driver(bar_case(sets), None)
+    plain.run()
+    bt = build_driver(bar_case(sets + ["solver.backtrack=1.0"]), None)
+    bt.run()
+    assert bt.newton.backtracks > 0 and plain.newton.backtracks == 0
+    u = np.array([r["u_end"] for r in bt.rows])
+    lam = np.array([r["load_factor"] for r in bt.rows])
+    np.testing.assert_allclose(u, 2.5e-4 * lam, rtol=0, atol=1e-12)  # demo: 2.5e-4 m x lambda
+    a = {round(r["load_factor"], 12): r["reaction"] for r in plain.rows}
+    b = {round(r["load_factor"], 12): r["reaction"] for r in bt.rows}
+    peak = max(abs(v) for v in a.values())
+    common = sorted(set(a) & set(b))
+    assert len(common) >= 8 and max(common) > 0.1  # past the peak (~0.08)
+    for x in common:
+        assert b[x] == pytest.approx(a[x], abs=1e-6 * peak)

@@ -207,6 +207,11 @@ SCHEMA = {
                             check=non_negative),
         "divergence": Key(1e8, "give a step up (cut) once the residual exceeds this many times "
                           "its first value in the step", float, check=positive),
+        "backtrack": Key(0.0, "halve an increment that made the residual grow more than this "
+                         "factor (displacements and load factor together; repeated up to "
+                         "backtrack_steps times); 0 = off", float, check=non_negative),
+        "backtrack_steps": Key(4, "backtrack: largest number of halvings per iteration", int,
+                               check=positive),
         "mumps_ordering": Key("auto", "MUMPS ordering (ICNTL(7))", str,
                               choices=("auto", "metis", "pord", "scotch", "amd", "amf", "qamd")),
         "mumps_blr": Key(0.0, "MUMPS block low-rank dropping tolerance (CNTL(7), e.g. 1e-8; "
@@ -333,6 +338,7 @@ def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
         secant_refactor_rate=sc["secant_refactor_rate"],
         secant_cholesky=sc["secant_cholesky"], secant_bulk=sc["secant_bulk"],
         stall_window=sc["stall_window"], divergence=sc["divergence"],
+        backtrack=sc["backtrack"], backtrack_steps=sc["backtrack_steps"],
         anderson_restart=sc["anderson_restart"],
         anderson_reset_on_refactor=sc["anderson_reset_on_refactor"]))
     log(f"qfwall run: {ncells} cells, {problem.V.dofmap.index_map.size_global * tdim} dofs, "

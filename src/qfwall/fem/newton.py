@@ -78,6 +78,10 @@ class NewtonOptions:
     stall_window: int = 0
     #: give the step up when the residual exceeds this many times its first values
     divergence: float = 1e8
+    #: backtracking: when an increment made the residual grow more than this factor, halve
+    #: it (up to ``backtrack_steps`` times) until it does not (0 = off)
+    backtrack: float = 0.0
+    backtrack_steps: int = 4
 
 
 @dataclass
@@ -112,6 +116,8 @@ class Newton:
         self.history: list[list[float]] = []
         #: steps in which Anderson acceleration was given up (``anderson_patience``)
         self.accel_dropped = 0
+        #: halvings of an increment by ``backtrack`` (all steps)
+        self.backtracks = 0
 
     def _update_state(self) -> int:
         failed = self.sys.q.update()
@@ -149,6 +155,7 @@ class Newton:
         lam_start = lam
         factored_at = None  # iteration of the last secant factorisation still usable
         solves = 0  # linear solves since the step's start or the auto restart
+        last_inc = None  # (increment, d lambda) of the last iteration, for backtracking
         it = -1
         while it < max_it:
             it += 1
@@ -161,6 +168,14 @@ class Newton:
             R = s.residual(lam)
             r = R.array_r
             rnorm = s.norm(r[free])
+            if opt.backtrack and last_inc is not None and rnorm > opt.backtrack * res[-1]:
+                R, lam, rnorm = self._backtrack(last_inc, lam, res[-1], free)
+                if R is None:
+                    return StepResult(False, it, lam, res, "material kernel failed at some points")
+                r = R.array_r
+                if accel is not None:
+                    accel.reset()
+            last_inc = None
             scale = max(s.norm(r[~free]),
                         abs(lam) * s.norm(s.load_direction(lam).array_r) + f_norm_fixed)
             if res and rnorm >= res[-1]:
@@ -185,6 +200,7 @@ class Newton:
                 for f, a in zip(s.fields, start, strict=True):
                     f.x.array[:] = a
                 lam = lam_start
+                last_inc = None
                 solves = 0  # the start is the last equilibrium: not a solution of this step
                 secant, self.switched = True, True
                 max_it = max(max_it, it + opt.secant_max_iterations)
@@ -274,6 +290,8 @@ class Newton:
                 self._line_search(du, lam, rnorm, free)
             else:
                 s.add_increment(du)
+                if opt.backtrack:
+                    last_inc = (du.copy(), dlam)
         s.q.tangent = "consistent"
         return StepResult(False, it, lam, res, "maximum Newton iterations")
 
@@ -281,6 +299,30 @@ class Newton:
         """Owned values of all unknowns in system (owned) order."""
         s = self.sys
         return np.concatenate([f.x.array[: s.n_owned[k]] for k, f in enumerate(s.fields)])
+
+    def _backtrack(self, last_inc: tuple, lam: float, r_prev: float, free: np.ndarray):
+        """Halve the last increment (displacements and load factor together, so the
+        indirect-control constraint stays linear in it) while the residual exceeds
+        ``backtrack`` x the previous one; ``(R, lam, ||R_free||)`` at the point kept, R = None
+        if the kernel failed. Constrained rows keep their full increment (the step's
+        prescribed values; a residual on the free rows only would accept them unmet)."""
+        s, opt = self.sys, self.opt
+        du, dlam = last_inc
+        du.array[~free] = 0.0
+        alpha = 1.0
+        R, rnorm = None, np.inf
+        for _ in range(opt.backtrack_steps):
+            s.add_increment(du, -alpha / 2.0)
+            lam -= dlam * alpha / 2.0
+            alpha /= 2.0
+            self.backtracks += 1
+            if self._update_state():
+                return None, lam, rnorm
+            R = s.residual(lam)
+            rnorm = s.norm(R.array_r[free])
+            if rnorm <= opt.backtrack * r_prev:
+                break
+        return R, lam, rnorm
 
     def _line_search(self, du, lam: float, r0: float, free: np.ndarray) -> float:
         """Backtracking on ``||R_free||``: halve ``alpha`` on the free rows while the residual
