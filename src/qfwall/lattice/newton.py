@@ -179,6 +179,14 @@ class PredictorCorrector:
         the residual from 4e-4 to 5e-2. Unconverged equilibria 24 -> 10 (12 with every
         growing step taken back, which also changed E_mu: rejected). An equilibrium without
         a new smallest residual for ``stall_iter`` iterations stops (not converged).
+
+        Session 4, 8 tension realizations (l_p = 4 mm, seeds 1000-1007, 41 unconverged
+        equilibria with the defaults): taking back every step that grows the residual while
+        new contacts appear 47, relax_back 1.5 68, relax_back 2 with relax_recover 5 53,
+        stall_iter 15 339 (one realization lost its way: 291), max_iter 60 52 - all
+        rejected. The equilibria left unconverged are mostly after the specimen separated:
+        the full step proposed after the relaxation recovers creates ~10 new contacts at
+        once (the linearisation does not see them) and the residual jumps x50.
         """
         free = self.free()
         self._last_status = None
