@@ -114,7 +114,7 @@ def short_cycle(tmp_path_factory):
     out = tmp_path_factory.mktemp("wall") / "cycle"
     wall_run.run(wall_run.DEMOS / "cyclic.toml", out,
                  ["loading.history=[0.0, 0.3, 0.0]", "loading.increment=3e-5",
-                  "loading.max_increment=3e-5"])
+                  "loading.max_increment=3e-5", "solver.rtol=1e-4"])  # the balance at 1e-4
     return out
 
 
@@ -124,7 +124,7 @@ def test_short_cycle_energy_balance(short_cycle):
     assert {"u9_u10", "force", "reaction", "w_D_total", "w_mu_total", "w_steel_dissipation",
             "u_loading_left", "u_anchors_y"} <= set(c)
     # global equilibrium: -sum of clamped x reactions = applied force, to the Newton tolerance
-    # (rtol 1e-3 of the load norms: a few kN)
+    # (solver.rtol 1e-4 of the load norms: well under 5 kN)
     err = np.abs(force_of(c) - 1e6 * c["load_factor"]).max()
     assert err < 5e3, err
     # the force levels are reached exactly (landing steps under force control)
