@@ -257,12 +257,13 @@ class Driver:
                 curves.close()
             if writer is not None:
                 writer.close()
-        t = self._timers()
-        total = time.perf_counter() - t_run
-        self.log("timers (s, this rank): " + " ".join(f"{k} {t[k]:.3f}" for k in PHASES)
-                 + f" total {total:.3f}; steps {step}, cuts {self.cuts_total}"
-                 + (f", limit points {len(self.limit_points)}" if self.load_targets else ""))
-        self.timers = {**t, "total": total}
+            # also when the run fails: the time per phase of what was done
+            t = self._timers()
+            total = time.perf_counter() - t_run
+            self.log("timers (s, this rank): " + " ".join(f"{k} {t[k]:.3f}" for k in PHASES)
+                     + f" total {total:.3f}; steps {step}, cuts {self.cuts_total}"
+                     + (f", limit points {len(self.limit_points)}" if self.load_targets else ""))
+            self.timers = {**t, "total": total}
         return self.rows
 
     # --- load-level targets ------------------------------------------------------------
