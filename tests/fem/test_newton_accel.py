@@ -42,6 +42,19 @@ def _iterations(d) -> int:
     return sum(r["newton_iterations"] for r in d.rows)
 
 
+def _curve(d, key: str = "load_factor") -> dict:
+    """Reaction of every committed step by its (rounded) ``key``: curves compared at the
+    levels they have in common."""
+    return {round(r[key], 12): r["reaction"] for r in d.rows}
+
+
+def _assert_same_equilibria(ref: dict, other: dict, common) -> None:
+    """``other`` has ``ref``'s reactions at the levels ``common``, within 1e-6 of the peak."""
+    peak = max(abs(v) for v in ref.values())
+    for x in common:
+        assert other[x] == pytest.approx(ref[x], abs=1e-6 * peak)
+
+
 def _record_attempts(d) -> list:
     """Wrap ``d.newton.step``: every attempt's StepResult, with ``switched`` (auto) attached."""
     from qfwall.fem.newton import Newton
@@ -111,14 +124,12 @@ def test_anderson_displacement_control_through_the_peak():
     # never falling back to the plain secant within a step (anderson_patience = 0)
     eager = _run(bar_case(sets + secant + ["solver.secant_refactor=8"]),
                  acceleration="anderson", anderson_patience=0)
-    curve = [{round(r["load_factor"], 12): r["reaction"] for r in d.rows}
-             for d in (ref, plain, acc, eager)]
+    curve = [_curve(d) for d in (ref, plain, acc, eager)]
     peak = max(curve[0].values())
     common = sorted(set.intersection(*(set(c) for c in curve)))
     assert len(common) >= 10 and curve[0][common[-1]] < 0.75 * peak  # well past the peak
     for c in curve[1:]:
-        for lam in common:
-            assert c[lam] == pytest.approx(curve[0][lam], abs=1e-6 * peak)
+        _assert_same_equilibria(curve[0], c, common)
     assert _iterations(eager) < 0.5 * _iterations(plain)
     assert _iterations(acc) < 0.75 * _iterations(plain)
     for d in (acc, eager):
@@ -216,6 +227,7 @@ def _secant_past_the_peak(option: str) -> list:
     attempts = _record_attempts(d)
     with pytest.raises(RunFailed):
         d.run()
+    assert d.timers["total"] > 0  # the time per phase is kept (and logged) for a failed run
     return attempts
 
 
@@ -262,13 +274,10 @@ def test_auto_restarts_a_runaway_consistent_phase_with_the_secant():
     np.testing.assert_allclose(u, target, rtol=0, atol=1e-9 * np.abs(u).max())
     assert np.all(np.diff(u) > 0) and u[-1] == pytest.approx(4e-5)
     u_restart = d.rows[restarts.index(True)]["control"]  # attempts = steps (no cuts)
-    a = {round(r["control"], 12): r["reaction"] for r in ref.rows}
-    b = {round(r["control"], 12): r["reaction"] for r in d.rows}
-    peak = max(abs(v) for v in a.values())
+    a, b = _curve(ref, "control"), _curve(d, "control")
     common = [x for x in set(a) & set(b) if x < u_restart]
     assert len(common) >= 3
-    for x in common:
-        assert b[x] == pytest.approx(a[x], abs=1e-6 * peak)
+    _assert_same_equilibria(a, b, common)
 
 
 def test_backtracking_keeps_the_equilibria_and_the_prescribed_displacement():
@@ -288,10 +297,7 @@ def test_backtracking_keeps_the_equilibria_and_the_prescribed_displacement():
     u = np.array([r["u_end"] for r in bt.rows])
     lam = np.array([r["load_factor"] for r in bt.rows])
     np.testing.assert_allclose(u, 2.5e-4 * lam, rtol=0, atol=1e-12)  # demo: 2.5e-4 m x lambda
-    a = {round(r["load_factor"], 12): r["reaction"] for r in plain.rows}
-    b = {round(r["load_factor"], 12): r["reaction"] for r in bt.rows}
-    peak = max(abs(v) for v in a.values())
+    a, b = _curve(plain), _curve(bt)
     common = sorted(set(a) & set(b))
     assert len(common) >= 8 and max(common) > 0.1  # past the peak (~0.08)
-    for x in common:
-        assert b[x] == pytest.approx(a[x], abs=1e-6 * peak)
+    _assert_same_equilibria(a, b, common)

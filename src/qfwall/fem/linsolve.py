@@ -84,6 +84,7 @@ class LinearSolver:
         self.kind = kind
         self.reuse_maxit, self.reuse_rtol = reuse_maxit, reuse_rtol
         self.factored = False  # factors of an earlier matrix exist (factor reuse)
+        self._A, self._symmetric = None, False  # operator and factor kind of the last solve
         self.ksp = PETSc.KSP().create(comm)
         self.ksp.setOptionsPrefix(prefix)
         self.near_nullspace = near_nullspace
@@ -133,7 +134,8 @@ class LinearSolver:
         not have changed since). With factor reuse: GMRES on that operator, which is
         factorised after all if GMRES does not converge."""
         if self.reuse_maxit:
-            return self._reuse(self._A, rhs, out) or self._factorise(self._A, rhs, out)
+            return self._reuse(self._A, rhs, out) or self._factorise(self._A, rhs, out,
+                                                                     self._symmetric)
         return self._backsolve(rhs, out)
 
     def _backsolve(self, rhs: list[PETSc.Vec], out: list[PETSc.Vec]) -> bool:
@@ -161,7 +163,6 @@ class LinearSolver:
         """GMRES on ``A`` preconditioned by the existing factors (the PC's reuse flag is on
         outside :meth:`_factorise`); False, factors kept, when a right-hand side does not
         converge within ``reuse_maxit`` iterations."""
-        self._A = A
         self.ksp.setOperators(A)
         t0 = time.perf_counter()
         ok = True
@@ -184,6 +185,7 @@ class LinearSolver:
         instead of LU, ~1.7x faster (wall, h = 0.10). Switching between the two redoes
         the symbolic analysis once. With factor reuse (``reuse_maxit > 0``) the factors of
         an earlier matrix, LU or LDL^T, are first tried as GMRES preconditioner."""
+        self._A, self._symmetric = A, symmetric  # for resolve()
         if self.reuse_maxit and self.factored and self._reuse(A, rhs, out):
             return True
         return self._factorise(A, rhs, out, symmetric)
@@ -199,7 +201,6 @@ class LinearSolver:
             if pc.getType() != kind:
                 pc.setType(kind)
                 pc.setFactorSolverType("mumps")
-        self._A = A
         pc.setReusePreconditioner(False)
         self.ksp.setOperators(A)
         t0 = time.perf_counter()

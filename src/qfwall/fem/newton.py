@@ -200,7 +200,6 @@ class Newton:
                 for f, a in zip(s.fields, start, strict=True):
                     f.x.array[:] = a
                 lam = lam_start
-                last_inc = None
                 solves = 0  # the start is the last equilibrium: not a solution of this step
                 secant, self.switched = True, True
                 max_it = max(max_it, it + opt.secant_max_iterations)
