@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from math import comb
 
 import numpy as np
 import scipy.sparse as sp
@@ -114,6 +115,7 @@ class SolverOptions:
     gmres_maxit: int = 8
     flip_average: bool = True
     depth_step: bool = True
+    extrapolation: int = 2
 
 
 COLUMNS = (
@@ -263,16 +265,16 @@ class Solver(EventDriven, PredictorCorrector):
         self.u_commit = self.u.copy()
         self._dropped = []
         rows.append(self._record(0, pb.path[0], 0, 0.0, np.zeros(self.ndof)))
-        du_last, dlam_last = np.zeros(self.ndof), np.zeros(pb.path.shape[1])
+        dlam_last = np.zeros(pb.path.shape[1])
+        hist = [self.u.copy()]  # states after the last increments (most recent last)
+        n_smooth = 0  # consecutive increments with the same dlam and no removal
         for step in range(1, len(pb.path)):
             self._iters, self._res = 0, 0.0
-            u_before = self.u
+            n_broken = len(self.broken)
             dlam = pb.path[step] - pb.path[step - 1]
-            # initial guess of the predictor-corrector: the previous increment repeated when
-            # the load increment is the same (residual 1e-3 instead of 1 at the first
-            # iteration, measured), else prescribed dofs only
             same = np.allclose(dlam, dlam_last, rtol=1e-9, atol=0.0) and np.any(dlam != 0)
-            self._guess = np.where(self.free(), du_last, 0.0) if same else np.zeros(self.ndof)
+            self._guess = self._extrapolate(hist, n_smooth if same else -1,
+                                            pb.path[step - 1], pb.path[step])
             done = False
             if self.opt.event_driven and not (self.opt.contact and len(self.c_keys)):
                 done = self._linear_increment(pb.path[step - 1], pb.path[step])
@@ -281,11 +283,48 @@ class Solver(EventDriven, PredictorCorrector):
                 self.n_nonlinear += 1
                 trial = self._nonlinear_increment(pb.path[step])
             self._commit(trial)
-            du_last, dlam_last = self.u - u_before, dlam
+            if len(self.broken) != n_broken:
+                n_smooth = 0
+            else:
+                n_smooth = n_smooth + 1 if same else 1
+            hist = (hist + [self.u.copy()])[-(self.opt.extrapolation + 1):]
+            dlam_last = dlam
             rows.append(self._record(step, pb.path[step], self._iters, self._res, self._f_prev))
             if callback is not None:
                 callback(rows[-1])
         return {k: np.array([r[k] for r in rows]) for k in rows[0]}
+
+    def _extrapolate(self, hist: list, n_smooth: int, lam_a: np.ndarray,
+                     lam_b: np.ndarray) -> np.ndarray:
+        """Initial guess of the predictor-corrector at ``lam_b`` (displacement increment on
+        the free dofs) from the states ``hist`` after the last equal load increments.
+
+        ``n_smooth`` >= 1 increments of the same size without removal: the polynomial through
+        the last ``p + 1`` states, ``p = min(n_smooth, solver.extrapolation)`` (p = 1: the
+        previous increment repeated; p = 2: ``3 u_n - 3 u_{n-1} + u_{n-2} - u_n``). After an
+        increment with removals (``n_smooth = 0``) the previous increment holds the jumps of
+        the saw-tooth, which must not be repeated: on a proportional path the secant
+        ``u_n (lam_b / lam_a - 1)`` (exact for a lattice without contact: ``u = U lam``).
+        Otherwise (the increment changed, e.g. at a turning point): zero.
+
+        Measured (2500-particle tension, seed 0, first residual of the 1497 increments with
+        contacts): previous increment repeated: median 2.1e-6 (no increment below the 1e-7
+        tolerance); quadratic: median 1.0e-7 (657 of 1342 below 1e-7: no predictor solve);
+        after a removal (118 increments): repeated 0.25, secant 3.2e-4.
+        """
+        free = self.free()
+        if n_smooth >= 1:
+            p = min(n_smooth, self.opt.extrapolation, len(hist) - 1)
+            # forward difference of order p + 1 set to zero: u_{n+1} = sum_j c_j u_{n-j}
+            coef = [(-1) ** j * comb(p + 1, j + 1) for j in range(p + 1)]
+            guess = sum(c * hist[-1 - j] for j, c in enumerate(coef)) - hist[-1]
+            return np.where(free, guess, 0.0)
+        if n_smooth == 0:
+            k = int(np.argmax(np.abs(lam_a)))
+            s = lam_b[k] / lam_a[k] if lam_a[k] != 0 else 0.0
+            if s > 0 and np.allclose(lam_b, s * lam_a, rtol=1e-9, atol=0.0):
+                return np.where(free, (s - 1.0) * hist[-1], 0.0)
+        return np.zeros(self.ndof)
 
     def _account(self, u: np.ndarray, lam: np.ndarray, f_int: np.ndarray | None = None) -> None:
         """Energies between the previous equilibrium state and ``u`` at load ``lam``."""

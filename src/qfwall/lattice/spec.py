@@ -132,6 +132,9 @@ DOCS = {
                         "equilibrium get the mean of the two tangents (anti-cycling)",
         "depth_step": "contact tangent: finite-difference step at most 1/100 of the overlap "
                       "depth S_r / L_c (false: 1e-8 l_p for every contact)",
+        "extrapolation": "initial guess of an increment: polynomial through the states after"
+                         " the last equal increments, of this order at most (1: the previous"
+                         " increment repeated); after removals the secant",
         "event_driven": "without active contact, jump to the load where the next beam reaches"
                         " P = 1 (exact saw-tooth; false: equilibrium at every increment end)",
     },
@@ -192,5 +195,7 @@ def validate(spec: TestSpec) -> None:
          "must be >= 0")
     need(spec.solver.gmres_maxit >= 1, "solver.gmres_maxit", spec.solver.gmres_maxit,
          "must be >= 1")
+    need(spec.solver.extrapolation >= 1, "solver.extrapolation", spec.solver.extrapolation,
+         "must be an integer >= 1")
     need(spec.solver.predictor in ("consistent", "secant"), "solver.predictor",
          spec.solver.predictor, "valid values are 'consistent', 'secant'")
