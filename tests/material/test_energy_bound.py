@@ -8,7 +8,14 @@ theta is small (closing / reopening): the sliding strain is measured with the cu
 although the crack stress was built with other values (the incremental crack stress has no
 potential). Measured, spec law: tension -> shear -> closing -> reopening, w_mu = 4105 J/m^3
 for 1619 J/m^3 of work. The wall's alternated run shows the same (friction counter > work
-per reversal). Kept as a strict xfail until the spec says how w_mu is to be counted."""
+per reversal). Kept as a strict xfail until the spec says how w_mu is to be counted.
+
+The root cause, without friction: the crack stress ``d sig_f = theta C d eps_f`` (eq.
+4.66-4.67) is not the derivative of an energy, because theta depends on ``tr eps_f`` while the
+shear part of ``C d eps_f`` does not. A closed strain loop at fixed D and I_max (shear while
+open, close, unshear while closed, reopen) leaves a crack shear stress locked in and does net
+work of either sign, depending on the direction: one direction *creates* energy, with nothing
+dissipated (``test_closed_strain_loop_does_no_net_work``, strict xfail)."""
 
 from __future__ import annotations
 
@@ -47,3 +54,32 @@ def test_dissipation_bounded_by_work_with_open_cracks(friction):
                    "work when a crack slides while closing or reopening: 3.0x on this path")
 def test_dissipation_bounded_by_work_through_closing_and_reopening():
     assert _dissipated_over_work(REOPEN) <= 1.0 + 1e-9
+
+
+#: a closed loop in (eps_yy, gamma_xy) after pre-cracking to eps_yy = 6e-4: shear while open,
+#: close, unshear while closed, reopen; below the damage threshold reached (D and I_max fixed)
+P0 = _e(yy=3e-4)
+LOOP = [_e(yy=3e-4, g=2e-4), _e(yy=-2e-4, g=2e-4), _e(yy=-2e-4), P0]
+
+
+def _loop_work(loop: list[np.ndarray], steps: int = 2000) -> tuple[float, dict]:
+    path = [_e(), _e(yy=6e-4), P0] + loop
+    r = strain_history(make(**{**WALL, "friction": False}), segments(np.array(path), steps))
+    i0 = 2 * steps - 1  # the loop's start (after the pre-cracking and the unloading to P0)
+    assert np.allclose(r["strain"][-1], r["strain"][i0])
+    assert np.ptp(r["D"][i0:]) == 0.0 and np.ptp(r["I_max"][i0:]) == 0.0  # no new damage
+    assert r["w_mu"][-1] == 0.0
+    return float(r["w_ext"][-1] - r["w_ext"][i0]), r
+
+
+@pytest.mark.xfail(strict=True, reason="spec's incremental crack stress has no potential: the "
+                   "reversed loop creates ~160 J/m^3 per cycle with nothing dissipated")
+def test_closed_strain_loop_does_no_net_work():
+    """A closed strain cycle at fixed internal variables (D, I_max, no sliding) must do no net
+    work on an elastic-damage law whatever its direction (otherwise one direction creates
+    energy). Measured (2000 steps a move): +153 / -156 J/m^3 per loop; the unshear-while-closed
+    move locks in a crack shear stress of about -1.5 MPa."""
+    w_fwd, _ = _loop_work(LOOP)
+    w_back, _ = _loop_work(LOOP[-2::-1] + [P0])
+    scale = 1e-3 * 0.5 * 22e9 * (2e-4) ** 2  # 0.1 % of the elastic energy of the loop's shear
+    assert w_fwd >= -scale and w_back >= -scale, (w_fwd, w_back)
