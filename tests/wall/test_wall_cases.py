@@ -134,6 +134,11 @@ def test_short_cycle_energy_balance(short_cycle):
     (row,) = energy_table(c, case)
     assert row["dissipated_damage"] > 0  # the cycle cracks the web
     assert row["balance_error"] < 0.01, row
+    # external work = stored + dissipated, the stored part non-negative (unloaded start; at
+    # this level no crack closes and reopens under shear, see report.stored_energy)
+    dissipated = sum(row[f"dissipated_{k}"] for k in ("damage", "friction", "steel"))
+    assert 0.0 <= row["stored_end"] < row["external_work"], row
+    assert abs(row["external_work"] - row["stored_end"] - dissipated) < 0.01 * row["external_work"]
     # loading branch alone: external work = stored + dissipated within 1 % too
     i_peak = int(np.argmax(c["load_factor"]))
     from qfwall.cases.report import external_work, internal_work

@@ -10,7 +10,9 @@ Writes into DIR:
   non-alternated history, one *reversal* of the alternated one; figs. 5.19, 5.23) the loop
   area ``int F d(u9 - u10)`` and the energy dissipated by concrete damage (``w_D_total``),
   concrete friction (``w_mu_total``) and steel plasticity (``w_steel_dissipation``), plus
-  the external work and the energy balance error when the ``[wall]`` observer columns exist;
+  the external work, the energy balance error (external vs internal work) and the energy
+  stored at the half-cycle's end (:func:`stored_energy`) when the ``[wall]`` observer
+  columns exist;
 - ``crack_<F>MN.png``: largest principal crack strain and ``eps_xx`` on the web (mean over the
   thickness) at the written step nearest to each ``--loads`` level (fig. 5.17);
 - ``rebar_<F>MN.png``: axial plastic strain of the bars of the front face (fig. 5.20);
@@ -107,6 +109,16 @@ def internal_work(c: dict[str, np.ndarray], i0: int, i1: int) -> float:
     return float(sum(c[k][i1] - c[k][i0] for k in keys))
 
 
+def stored_energy(c: dict[str, np.ndarray], i: int) -> float:
+    """Energy stored at row ``i`` (J): the internal work since the run's start minus what the
+    three mechanisms dissipated (the remainder, as the thesis defines the lattice's E_E, eq.
+    5.2). From the unloaded start it cannot be negative for an admissible law; with the spec's
+    crack stress it is once cracks close and reopen under shear (the incremental crack stress
+    has no potential: ``tests/material/test_energy_bound.py``)."""
+    dissipated = sum(float(c[k][i] - c[k][0]) for k in MECHANISMS.values() if k in c)
+    return internal_work(c, 0, i) - dissipated
+
+
 def history_column(c: dict[str, np.ndarray], case: dict) -> np.ndarray:
     """The quantity that follows ``loading.history``: the load factor under load control or
     with load-level targets (``loading.targets = "load"``), else the ``control`` column."""
@@ -134,6 +146,7 @@ def energy_table(c: dict[str, np.ndarray], case: dict) -> list[dict]:
             row["external_work"] = W
             row["internal_work"] = Wi
             row["balance_error"] = abs(W - Wi) / max(abs(W), 1e-300)
+            row["stored_end"] = stored_energy(c, i1)
         rows.append(row)
     return rows
 
@@ -353,7 +366,7 @@ def summary(c: dict[str, np.ndarray], rows: list[dict]) -> list[str]:
              f"{r['dissipated_friction']:.4g} J, steel {r['dissipated_steel']:.4g} J")
         if "balance_error" in r:
             s += (f", external work {r['external_work']:.4g} J, balance error "
-                  f"{r['balance_error']:.2%}")
+                  f"{r['balance_error']:.2%}, stored at its end {r['stored_end']:.4g} J")
         lines.append(s)
     return lines
 
