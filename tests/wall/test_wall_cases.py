@@ -176,3 +176,28 @@ def test_monotonic_same_curve_on_two_ranks(tmp_path):
 def test_case_toml_written(short_cycle):
     case = tomllib.loads((short_cycle / "case.toml").read_text())
     assert case["mesh"]["kind"] == "wall" and case["mesh"]["size"] == 0.15
+
+
+def test_restart_keeps_both_series_and_report_reads_them(tmp_path):
+    """A restarted run writes fields_from_step<N>.xdmf and rebar_from_step<N>.xdmf (the
+    series before the restart are kept) and ``qfwall report`` finds steps in either."""
+    from qfwall.cases.report import written_steps
+    from qfwall.cases.run import run_case
+
+    out = tmp_path / "r"
+    sets = ["loading.history=[0.0, 0.3]", "loading.load_increment=0.05",
+            "loading.max_load_increment=0.05", "output.every=1", "output.checkpoint_every=2"]
+    wall_run.run(wall_run.DEMOS / "monotonic.toml", out, sets + ["loading.max_steps=3"])
+    case = resolve_case(load_case(wall_run.DEMOS / "monotonic.toml", wall_run.FAST + sets))
+    run_case(case, out, restart=True, base_dir=wall_run.DEMOS)
+    c, _ = read_run(out)
+    steps = c["step"].astype(int)
+    assert steps[-1] > 3 and np.array_equal(steps, np.arange(steps.size))
+    fields, rebar = written_steps(out), written_steps(out, "rebar", "rebar_eps_p")
+    assert set(fields) == set(steps) == set(rebar)
+    assert {p.name for p in fields.values()} == {"fields.h5", "fields_from_step2.h5"}
+    assert {p.name for p in rebar.values()} == {"rebar.h5", "rebar_from_step2.h5"}
+    load = float(force_of(c)[-1]) / 1e6
+    assert report_main(Namespace(dir=str(out), compare=[], loads=[load])) == 0
+    assert (out / f"crack_{load:g}MN.png").stat().st_size > 0
+    assert (out / f"rebar_{load:g}MN.png").stat().st_size > 0

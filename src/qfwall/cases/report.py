@@ -208,18 +208,31 @@ def plot_energy(rows: list[dict], png: Path) -> None:
     plt.close(fig)
 
 
+def written_steps(folder: Path, series: str = "fields", field: str = "D") -> dict[int, Path]:
+    """Steps written in a run folder's ``series`` (``fields``: ``fields.h5`` and, after
+    restarts, ``fields_from_step<N>.h5``; ``rebar`` likewise) -> the HDF5 file holding them
+    (a later file wins). Unreadable files (a run killed before closing them) are skipped."""
+    import h5py
+
+    files = sorted(folder.glob(f"{series}_from_step*.h5"),
+                   key=lambda p: int(p.stem.rsplit("step", 1)[1]))
+    out: dict[int, Path] = {}
+    for h5 in [folder / f"{series}.h5", *files]:
+        if not h5.is_file():
+            continue
+        try:
+            with h5py.File(h5, "r") as f:
+                out.update({int(k): h5 for k in f[f"Function/{field}"].keys()})
+        except (OSError, KeyError):
+            continue
+    return out
+
+
 def nearest_written_step(folder: Path, c: dict, load: float) -> int | None:
     """The step with fields written whose force is nearest ``load`` (N), on the first
     branch reaching it (|F| up to its first maximum at or beyond ``load``)."""
-    import h5py
-
-    h5 = folder / "fields.h5"
-    if not h5.is_file():
-        return None
-    try:
-        with h5py.File(h5, "r") as f:
-            written = {int(k) for k in f["Function/D"].keys()}
-    except OSError:  # e.g. a run killed before closing its XDMF/HDF5 file
+    written = written_steps(folder)
+    if not written:
         return None
     F = force_of(c)
     steps = c["step"].astype(int)
@@ -244,7 +257,7 @@ def web_map(folder: Path, step: int, case: dict) -> dict[str, np.ndarray]:
     ``ye`` and images ``eps_f_max``, ``eps_xx`` (ny, nx)."""
     import h5py
 
-    with h5py.File(folder / "fields.h5", "r") as f:
+    with h5py.File(written_steps(folder)[step], "r") as f:
         X = f["Mesh/mesh/geometry"][...]
         T = f["Mesh/mesh/topology"][...]
         mat = f[f"Function/material/{step}"][:, 0]
@@ -277,7 +290,7 @@ def web_stress_state(folder: Path, step: int, case: dict) -> dict[str, float]:
     the most compressive principal stress ``sig_3`` (Pa) over the web."""
     import h5py
 
-    with h5py.File(folder / "fields.h5", "r") as f:
+    with h5py.File(written_steps(folder)[step], "r") as f:
         X = f["Mesh/mesh/geometry"][...]
         T = f["Mesh/mesh/topology"][...]
         mat = f[f"Function/material/{step}"][:, 0]
@@ -327,8 +340,8 @@ def plot_rebar(folder: Path, step: int, force: float, png: Path) -> float | None
     import matplotlib.pyplot as plt
     from matplotlib.collections import LineCollection
 
-    h5 = folder / "rebar.h5"
-    if not h5.is_file():
+    h5 = written_steps(folder, "rebar", "rebar_eps_p").get(step)
+    if h5 is None:
         return None
     with h5py.File(h5, "r") as f:
         X = f["Mesh/mesh/geometry"][...]
@@ -395,16 +408,7 @@ def peak_lines(folder: Path, c: dict[str, np.ndarray], case: dict) -> list[str]:
 
 
 def _last_written(folder: Path) -> int | None:
-    import h5py
-
-    h5 = folder / "fields.h5"
-    if not h5.is_file():
-        return None
-    try:
-        with h5py.File(h5, "r") as f:
-            return max(int(k) for k in f["Function/D"].keys())
-    except OSError:
-        return None
+    return max(written_steps(folder), default=None)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -51,6 +51,9 @@ class FieldWriter:
         self.n_owned = msh.topology.index_map(tdim).size_local
         self.dof0 = S0.dofmap.list[: self.n_owned, 0]
         self.coupling_files = []
+        # a restart writes fields_from_step<N>.xdmf: its couplings get the same suffix
+        # (rebar_from_step<N>.xdmf), so the series written before the restart are kept
+        suffix = path.stem[len("fields"):] if path.stem.startswith("fields") else ""
         for c in couplings:
             funcs = c.output_fields()
             if funcs:
@@ -59,7 +62,7 @@ class FieldWriter:
                     by_mesh.setdefault(id(f.function_space.mesh), []).append(f)
                 for j, fs in enumerate(by_mesh.values()):
                     name = c.name if j == 0 else f"{c.name}_{j}"
-                    fx = XDMFFile(self.comm, str(path.parent / f"{name}.xdmf"), "w")
+                    fx = XDMFFile(self.comm, str(path.parent / f"{name}{suffix}.xdmf"), "w")
                     fx.write_mesh(fs[0].function_space.mesh)
                     self.coupling_files.append((fx, fs))
 
