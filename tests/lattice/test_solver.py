@@ -148,8 +148,8 @@ def test_group_with_only_vertical_supports_is_removed():
 
 def test_initial_guess_extrapolates_exactly():
     """The increment's initial guess (Solver._extrapolate): exact for a quadratic path after
-    smooth increments (order 2), the secant u_n (lam_b / lam_a - 1) after removals (exact
-    for a linear lattice, u = U lam), zero when the increment changed."""
+    smooth increments (order 2), the previous increment repeated after one smooth increment
+    or a removal, zero when the increment changed; prescribed dofs untouched."""
     spec = from_dict(_spec())
     lat = make_lattice(spec, 2)
     s = Solver(lat, spec.material, build(lat, spec), 0, spec.solver)
@@ -158,17 +158,18 @@ def test_initial_guess_extrapolates_exactly():
     path = lambda t: a + b * t + c * t**2  # noqa: E731
     hist = [path(t) for t in (0.1, 0.2, 0.3)]
     free = s.free()
-    lam_a, lam_b = np.array([0.3]), np.array([0.4])
-    np.testing.assert_allclose(s._extrapolate(hist, 5, lam_a, lam_b)[free],
-                               (path(0.4) - path(0.3))[free], atol=1e-12)
-    # one smooth increment only: the previous increment repeated
-    np.testing.assert_allclose(s._extrapolate(hist, 1, lam_a, lam_b)[free],
-                               (hist[-1] - hist[-2])[free], atol=1e-12)
-    U = rng.standard_normal(s.ndof)
-    g = s._extrapolate([U * 0.2, U * 0.3], 0, lam_a, lam_b)
-    np.testing.assert_allclose(g[free], (U * 0.4 - U * 0.3)[free], atol=1e-12)
+    g, = s._extrapolate(hist, 5)
+    np.testing.assert_allclose(g[free], (path(0.4) - path(0.3))[free], atol=1e-12)
     assert not np.any(g[~free])
-    assert not np.any(s._extrapolate(hist, -1, lam_a, lam_b))
+    for n_smooth in (0, 1):
+        np.testing.assert_allclose(s._extrapolate(hist, n_smooth)[0][free],
+                                   (hist[-1] - hist[-2])[free], atol=1e-12)
+    # after a removal on a proportional path, also the secant (exact for u = U lam)
+    U = rng.standard_normal(s.ndof)
+    rep, sec = s._extrapolate([U * 0.2, U * 0.3], 0, np.array([0.3]), np.array([0.4]))
+    np.testing.assert_allclose(sec[free], (U * 0.4 - U * 0.3)[free], atol=1e-12)
+    assert len(s._extrapolate([U * 0.2, U * 0.3], 1, np.array([0.3]), np.array([0.4]))) == 1
+    assert not np.any(s._extrapolate(hist, -1)[0])
     with pytest.raises(ValueError, match="solver.extrapolation"):
         from_dict({"solver": {"extrapolation": 0}})
 

@@ -273,8 +273,8 @@ class Solver(EventDriven, PredictorCorrector):
             n_broken = len(self.broken)
             dlam = pb.path[step] - pb.path[step - 1]
             same = np.allclose(dlam, dlam_last, rtol=1e-9, atol=0.0) and np.any(dlam != 0)
-            self._guess = self._extrapolate(hist, n_smooth if same else -1,
-                                            pb.path[step - 1], pb.path[step])
+            self._guess = self._extrapolate(hist, n_smooth if same else -1, pb.path[step - 1],
+                                            pb.path[step])
             done = False
             if self.opt.event_driven and not (self.opt.contact and len(self.c_keys)):
                 done = self._linear_increment(pb.path[step - 1], pb.path[step])
@@ -294,37 +294,43 @@ class Solver(EventDriven, PredictorCorrector):
                 callback(rows[-1])
         return {k: np.array([r[k] for r in rows]) for k in rows[0]}
 
-    def _extrapolate(self, hist: list, n_smooth: int, lam_a: np.ndarray,
-                     lam_b: np.ndarray) -> np.ndarray:
-        """Initial guess of the predictor-corrector at ``lam_b`` (displacement increment on
-        the free dofs) from the states ``hist`` after the last equal load increments.
+    def _extrapolate(self, hist: list, n_smooth: int, lam_a: np.ndarray | None = None,
+                     lam_b: np.ndarray | None = None) -> list:
+        """Initial guess of the predictor-corrector (displacement increment on the free dofs)
+        from the states ``hist`` after the last equal load increments.
 
         ``n_smooth`` >= 1 increments of the same size without removal: the polynomial through
         the last ``p + 1`` states, ``p = min(n_smooth, solver.extrapolation)`` (p = 1: the
         previous increment repeated; p = 2: ``3 u_n - 3 u_{n-1} + u_{n-2} - u_n``). After an
-        increment with removals (``n_smooth = 0``) the previous increment holds the jumps of
-        the saw-tooth, which must not be repeated: on a proportional path the secant
-        ``u_n (lam_b / lam_a - 1)`` (exact for a lattice without contact: ``u = U lam``).
-        Otherwise (the increment changed, e.g. at a turning point): zero.
+        increment with removals (``n_smooth = 0``): the previous increment repeated, jumps
+        included (session 4). Otherwise (the increment changed, e.g. at a turning point):
+        zero.
 
         Measured (2500-particle tension, seed 0, first residual of the 1497 increments with
         contacts): previous increment repeated: median 2.1e-6 (no increment below the 1e-7
-        tolerance); quadratic: median 1.0e-7 (657 of 1342 below 1e-7: no predictor solve);
-        after a removal (118 increments): repeated 0.25, secant 3.2e-4.
+        tolerance); quadratic: median 2e-7 (319 increments without predictor solve); order 3
+        gave 4326 against 4054 predictor iterations (25.9 against 24.5 s CPU). After a removal
+        (118 increments) the secant ``u_n (lam_b / lam_a - 1)`` (exact without contact) had a
+        first residual of 3.2e-4 against 0.25 for the increment repeated, but on seed 101
+        the equilibria after the separation failed with it alone (897 unconverged against
+        7). So after removals on a proportional path both are returned and
+        :meth:`_nonlinear_increment` starts from the one with the smaller residual.
+        Returns a list of candidate increments.
         """
         free = self.free()
-        if n_smooth >= 1:
-            p = min(n_smooth, self.opt.extrapolation, len(hist) - 1)
+        out = []
+        if n_smooth >= 0 and len(hist) >= 2:
+            p = min(max(n_smooth, 1), self.opt.extrapolation, len(hist) - 1)
             # forward difference of order p + 1 set to zero: u_{n+1} = sum_j c_j u_{n-j}
             coef = [(-1) ** j * comb(p + 1, j + 1) for j in range(p + 1)]
             guess = sum(c * hist[-1 - j] for j, c in enumerate(coef)) - hist[-1]
-            return np.where(free, guess, 0.0)
-        if n_smooth == 0:
+            out.append(np.where(free, guess, 0.0))
+        if n_smooth == 0 and lam_a is not None:
             k = int(np.argmax(np.abs(lam_a)))
-            s = lam_b[k] / lam_a[k] if lam_a[k] != 0 else 0.0
-            if s > 0 and np.allclose(lam_b, s * lam_a, rtol=1e-9, atol=0.0):
-                return np.where(free, (s - 1.0) * hist[-1], 0.0)
-        return np.zeros(self.ndof)
+            q = lam_b[k] / lam_a[k] if lam_a[k] != 0 else 0.0
+            if q > 0 and np.allclose(lam_b, q * lam_a, rtol=1e-9, atol=0.0):
+                out.append(np.where(free, (q - 1.0) * hist[-1], 0.0))
+        return out or [np.zeros(self.ndof)]
 
     def _account(self, u: np.ndarray, lam: np.ndarray, f_int: np.ndarray | None = None) -> None:
         """Energies between the previous equilibrium state and ``u`` at load ``lam``."""
@@ -367,8 +373,7 @@ class Solver(EventDriven, PredictorCorrector):
         """Equilibrium with contacts at ``lam`` by the predictor–corrector, then the
         saw-tooth removals at that load (one beam, re-equilibrate, repeat)."""
         F_ext = self.pb.F @ lam
-        u = self.u + self._guess
-        u[self.fixed_index] = self.R @ lam
+        u = self._start(self._guess, lam, F_ext)
         while True:
             u, f_int, trial, it, res = self.equilibrium(u, self.u_commit, F_ext)
             self._iters += it
@@ -380,6 +385,22 @@ class Solver(EventDriven, PredictorCorrector):
             self._break(b)
         self.u = u
         return trial
+
+    def _start(self, guesses: list, lam: np.ndarray, F_ext: np.ndarray) -> np.ndarray:
+        """Initial iterate at ``lam``: the candidate increment with the smallest residual."""
+        best, u_best = np.inf, None
+        free = self.free()
+        for g in guesses:
+            u = self.u + g
+            u[self.fixed_index] = self.R @ lam
+            if len(guesses) == 1:
+                return u
+            f_int, _ = self._forces(u, self.u_commit)
+            ref = max(np.linalg.norm(np.where(free, F_ext, f_int)), self._fc_norm, 1e-300)
+            res = np.linalg.norm(np.where(free, F_ext - f_int, 0.0)) / ref
+            if res < best:
+                best, u_best = res, u
+        return u_best
 
     def _empty_trial(self):
         z = np.zeros(0)
