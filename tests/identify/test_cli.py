@@ -81,10 +81,12 @@ def test_parameter_file_accepted_by_fem_loader(run):
 
 
 def test_bad_keys_are_named(tmp_path, capsys):
-    with pytest.raises(SystemExit, match="campaign.realizations = 0"):
-        cli(["identify", str(DEMO), "--out", str(tmp_path), "--set", "campaign.realizations=0"])
-    with pytest.raises(SystemExit, match="unknown key 'damage.h'"):
-        cli(["identify", str(DEMO), "--out", str(tmp_path), "--set", "damage.h=0.1"])
+    # one line on stderr naming the command and the key, exit status 2
+    assert cli(["identify", str(DEMO), "--out", str(tmp_path), "--set",
+                "campaign.realizations=0"]) == 2
+    assert "qfwall identify: campaign.realizations = 0" in capsys.readouterr().err
+    assert cli(["identify", str(DEMO), "--out", str(tmp_path), "--set", "damage.h=0.1"]) == 2
+    assert "unknown key 'damage.h'" in capsys.readouterr().err
     assert cli(["identify", "--keys"]) == 0
     assert "campaign.realizations" in capsys.readouterr().out
 

@@ -257,3 +257,35 @@ def dump_toml(data: Mapping, prefix: str = "") -> str:
         for item in v:
             parts.append(f"[[{name}]]\n" + dump_toml(item, name + "."))
     return "\n\n".join(p.strip("\n") for p in parts if p.strip()) + "\n"
+
+
+# --- the command-line front of the case commands (run, point, lattice, identify) ----------
+def add_case_arguments(parser, case_help: str = "case file (TOML)") -> None:
+    """``CASE``, ``--out DIR``, repeatable ``--set section.key=value`` and ``--keys``
+    (alias ``--help-keys``): the arguments every case command shares."""
+    parser.add_argument("case", nargs="?", help=case_help)
+    parser.add_argument("--out", help="output folder")
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help="override a key of the case file (repeatable)")
+    parser.add_argument("--keys", "--help-keys", dest="keys", action="store_true",
+                        help="print every case key with its default and meaning, and exit")
+
+
+def case_from_args(args, resolver: Callable[[dict], dict],
+                   keys_doc: Callable[[], str]) -> tuple[dict, dict] | None:
+    """``(raw, resolved)`` case of a command line (:func:`add_case_arguments`), or ``None``
+    after printing the key list (``--keys``). A missing argument or a bad case raises
+    :class:`CaseError` (``qfwall`` prints it as one line after the command's name and exits
+    with status 2; programmatic callers get the exception)."""
+    if args.keys:
+        print(keys_doc())
+        return None
+    if not args.case or not args.out:
+        raise CaseError("give CASE.toml and --out DIR (or --keys)")
+    raw = load_case(args.case, args.set)
+    try:
+        return raw, resolver(raw)
+    except CaseError:
+        raise
+    except ValueError as exc:  # a resolver's own check (e.g. a lattice spec)
+        raise CaseError(str(exc)) from exc

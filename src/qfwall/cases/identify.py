@@ -21,9 +21,10 @@ import numpy as np
 from qfwall.cases.config import (
     CaseError,
     Key,
+    add_case_arguments,
+    case_from_args,
     document,
     in_range,
-    load_case,
     non_negative,
     positive,
     resolve,
@@ -151,11 +152,7 @@ SCHEMA = {
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("case", nargs="?", help="case file (TOML)")
-    parser.add_argument("--out", help="output folder")
-    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                        help="override a key of the case file (repeatable)")
-    parser.add_argument("--keys", action="store_true", help="print every case key and exit")
+    add_case_arguments(parser)
     parser.add_argument("--lattice-from", metavar="DIR",
                         help="reuse the lattice records (lattice_data.pkl) of an earlier run "
                         "in DIR instead of running the campaigns")
@@ -271,15 +268,11 @@ def run_identify(case: dict, out: Path, log=print, lattice_from: Path | None = N
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.keys:
-        print(document(SCHEMA))
+    got = case_from_args(args, lambda raw: resolve(raw, SCHEMA),
+                         lambda: document(SCHEMA))
+    if got is None:
         return 0
-    if not args.case or not args.out:
-        raise SystemExit("qfwall identify: give CASE.toml and --out DIR (or --keys)")
-    try:
-        case = resolve(load_case(args.case, args.set), SCHEMA)
-    except CaseError as exc:
-        raise SystemExit(f"qfwall identify: {exc}") from exc
+    case = got[1]
     out = prepare_out(args.out, case)
     log = RunLog(out)
     try:

@@ -19,7 +19,14 @@ from pathlib import Path
 
 import numpy as np
 
-from qfwall.cases.config import CaseError, Key, document, load_case, resolve
+from qfwall.cases.config import (
+    CaseError,
+    Key,
+    add_case_arguments,
+    case_from_args,
+    document,
+    resolve,
+)
 from qfwall.cases.output import CurveWriter, RunLog, prepare_out
 from qfwall.lattice.spec import DOCS, KINDS, TestSpec, from_dict
 
@@ -55,25 +62,20 @@ SCHEMA = _schema()
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("case", nargs="?", help="lattice case file (TOML)")
-    parser.add_argument("--out", help="output folder")
-    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                        help="override a case key (repeatable)")
-    parser.add_argument("--help-keys", action="store_true", help="list every case key")
+    add_case_arguments(parser, "lattice case file (TOML)")
 
 
 def main(args) -> int:
-    if args.help_keys:
-        print(document(SCHEMA))
+    got = case_from_args(args, lambda raw: resolve(raw, SCHEMA),
+                         lambda: document(SCHEMA))
+    if got is None:
         return 0
-    if not args.case or not args.out:
-        raise SystemExit("qfwall lattice: CASE.toml and --out DIR are required")
+    resolved = got[1]
+    camp = resolved["campaign"]
     try:
-        resolved = resolve(load_case(args.case, args.set), SCHEMA)
-        camp = resolved["campaign"]
         spec = from_dict({k: v for k, v in resolved.items() if k != "campaign"})
     except ValueError as exc:
-        raise SystemExit(f"qfwall lattice: {exc}") from exc
+        raise CaseError(str(exc)) from exc
     out = prepare_out(args.out, resolved)
     log = RunLog(out)
     from qfwall.lattice.campaign import load_result, run_campaign

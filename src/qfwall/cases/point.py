@@ -19,9 +19,10 @@ from qfwall.cases.config import (
     CaseError,
     Key,
     ListOf,
+    add_case_arguments,
+    case_from_args,
     document,
     in_range,
-    load_case,
     non_negative,
     positive,
     resolve,
@@ -108,12 +109,7 @@ COLUMNS = (["variant", "step"] + [f"e{c}" for c in NAMES] + [f"s{c}" for c in NA
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("case", nargs="?", help="case file (TOML)")
-    parser.add_argument("--out", help="output folder")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override a case key, e.g. --set loading.steps=20")
-    parser.add_argument("--help-keys", "--keys", dest="help_keys", action="store_true",
-                        help="list the case keys")
+    add_case_arguments(parser)
 
 
 def _material_params(mat: dict, raw: dict) -> MaterialParams:
@@ -232,13 +228,11 @@ def run_envelope(case, params, out, log) -> dict[str, dict]:
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.help_keys:
-        print(document(SCHEMA))
+    got = case_from_args(args, lambda raw: resolve(raw, SCHEMA),
+                         lambda: document(SCHEMA))
+    if got is None:
         return 0
-    if not args.case or not args.out:
-        raise SystemExit("qfwall point: give CASE.toml and --out DIR (or --help-keys)")
-    raw = load_case(args.case, args.set)
-    case = resolve(raw, SCHEMA)
+    raw, case = got
     params = variants(case, raw)
     out = prepare_out(args.out, _without_none(case))
     log = RunLog(out)
@@ -356,5 +350,5 @@ def plot_envelope(results: dict, case: dict, out: Path) -> Path:
 def run_case(path: str | Path, out: str | Path, overrides: list[str] | None = None) -> int:
     """Programmatic entry (tests, demos): same as the command line."""
     ns = argparse.Namespace(case=str(path), out=str(out), set=list(overrides or []),
-                            help_keys=False)
+                            keys=False)
     return main(ns)

@@ -21,9 +21,10 @@ from qfwall.cases.config import (
     Key,
     ListOf,
     Table,
+    add_case_arguments,
+    case_from_args,
     document,
     in_range,
-    load_case,
     non_negative,
     positive,
     resolve,
@@ -280,14 +281,9 @@ def keys_doc() -> str:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("case", nargs="?", help="case file (TOML)")
-    parser.add_argument("--out", help="output folder")
-    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                        help="override a key of the case file (repeatable)")
+    add_case_arguments(parser)
     parser.add_argument("--restart", action="store_true",
                         help="resume from the last checkpoint in --out")
-    parser.add_argument("--keys", "--help-keys", dest="keys", action="store_true",
-                        help="print every case key and exit")
 
 
 def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
@@ -366,15 +362,10 @@ def run_case(case: dict, out: Path | None, comm=None, restart: bool = False,
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.keys:
-        print(keys_doc())
+    got = case_from_args(args, resolve_case, keys_doc)
+    if got is None:
         return 0
-    if not args.case or not args.out:
-        raise SystemExit("qfwall run: give CASE.toml and --out DIR (or --keys)")
-    try:
-        case = resolve_case(load_case(args.case, args.set))
-    except CaseError as exc:
-        raise SystemExit(f"qfwall run: {exc}") from exc
+    case = got[1]
     from qfwall.fem.driver import RunFailed
 
     try:
