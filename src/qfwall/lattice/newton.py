@@ -39,9 +39,10 @@ class PredictorCorrector:
         """Predictor solve ``K~ du = r`` on the free dofs (lattice + contact predictor).
 
         With contacts the solve is iterative (GMRES); its relative tolerance is the
-        inexact-Newton forcing term ``clip(gmres_forcing tol / res, gmres_rtol, 0.1)``: a
-        step has to reduce the residual by ``tol / res`` at most to converge, so a linear
-        solve far more accurate than that is wasted (the equilibrium test is unchanged).
+        inexact-Newton forcing term ``clip(gmres_forcing tol / res, gmres_rtol,
+        gmres_rtol_max)``: a step has to reduce the residual by ``tol / res`` at most to
+        converge, so a linear solve far more accurate than that is wasted (the equilibrium
+        test is unchanged).
         Measured on the 2500-particle tension test (seed 0): gmres_rtol 1e-4 / 1e-3 / 3e-3 /
         1e-2: 33.7 / 31.0 / 29.7 / 29.9 s CPU, 4314 / 4388 / 4531 / 4741 predictor
         iterations, 227 / 172 / 151 / 127 refactorizations (fewer GMRES failures). A
@@ -51,6 +52,12 @@ class PredictorCorrector:
         unconverged), but 5 instead of 8 made the cyclic demo (l_p = 5 mm) slower, 56 s
         against 52 s (984 against 567 refactorizations), and the 4-realization campaign
         37.0 s against 34.4 s per realization (CPU times on a shared machine, +-3 s): 8 kept.
+        Session 5: gmres_rtol_max 0.1 / 0.25 / 0.5 (the first residuals are now ~2e-7, where
+        the cap decides): seed 0 4054 / 4140 / 4214 predictor iterations, 16283 / 15689 /
+        15622 triangular solves; seed 101 4105 / 4046 predictor iterations, 17620 / 17018
+        triangular solves, 11 / 8 unconverged: 0.25. gmres_rtol 1e-3 / 3e-4 (seed 0):
+        3870 / 3798 iterations, 16140 / 16166 triangular solves, 100 / 126 factorizations:
+        3e-3 kept.
         """
         t0 = time.perf_counter()
         idx = np.flatnonzero(free)
@@ -59,7 +66,8 @@ class PredictorCorrector:
             dofs, ke = cs.element_matrices(self.mat.E_bar, xc)
             rtol = self.opt.gmres_rtol
             if res > 0.0:
-                rtol = min(max(self.opt.gmres_forcing * self.opt.tol / res, rtol), 0.1)
+                rtol = min(max(self.opt.gmres_forcing * self.opt.tol / res, rtol),
+                           self.opt.gmres_rtol_max)
             x = self.cls.solve(self._K, dofs, ke, idx, r[idx], rtol)
         else:
             x = self._lattice_solver(idx).solve(r[idx])
@@ -81,6 +89,7 @@ class PredictorCorrector:
     def _forces(self, u: np.ndarray, u_commit: np.ndarray):
         """Internal forces (beams + contacts) and the contact trial state at ``u``."""
         f = self._K @ u
+        self._Ku = (u, self.version, f)
         self._fc_norm = 0.0
         if not self.opt.contact:
             return f, None

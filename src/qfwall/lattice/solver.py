@@ -111,6 +111,7 @@ class SolverOptions:
     event_driven: bool = True
     predictor: str = "consistent"
     gmres_rtol: float = 3e-3
+    gmres_rtol_max: float = 0.25
     gmres_forcing: float = 0.5
     gmres_maxit: int = 8
     flip_average: bool = True
@@ -419,6 +420,14 @@ class Solver(EventDriven, PredictorCorrector):
         self.contacts = cs
         self.u_commit = self.u.copy()
 
+    def _beam_energy(self, u: np.ndarray) -> float:
+        """½ uᵀ K u, with ``K u`` of the last internal-force evaluation when it was at this
+        ``u`` and this lattice (one sparse product per step saved)."""
+        last = getattr(self, "_Ku", None)
+        if last is not None and last[0] is u and last[1] == self.version:
+            return 0.5 * float(u @ last[2])
+        return self.net.energy(u)
+
     def _record(self, step, lam, iters, res, f_ext) -> dict:
         nb = len(self.broken)
         nc = len(self.c_keys)
@@ -433,7 +442,7 @@ class Solver(EventDriven, PredictorCorrector):
             "closed_ratio": closed / nb if nb else 0.0,
             "n_removed_particles": int((~self.active).sum()),
             "iterations": iters, "residual": res,
-            "E_beams": self.net.energy(self.u),
+            "E_beams": self._beam_energy(self.u),
         }
         row.update(self.pb.measure(self, self.u, f_ext, lam))
         return row

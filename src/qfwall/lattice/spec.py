@@ -125,7 +125,8 @@ DOCS = {
                      " the contact law) or 'secant' (eq. 2.16-2.18 springs)",
         "gmres_rtol": "contact solves: smallest relative tolerance of GMRES (inner solve)",
         "gmres_forcing": "contact solves: GMRES tolerance = clip(gmres_forcing tol / residual, "
-                         "gmres_rtol, 0.1) (inexact Newton; 0 = always gmres_rtol)",
+                         "gmres_rtol, gmres_rtol_max) (inexact Newton; 0 = always gmres_rtol)",
+        "gmres_rtol_max": "contact solves: largest relative tolerance of GMRES",
         "gmres_maxit": "contact solves: GMRES iterations before the preconditioner (a frozen "
                        "factorization) is refactorized",
         "flip_average": "contacts that changed between stick and slip twice in an "
@@ -191,6 +192,8 @@ def validate(spec: TestSpec) -> None:
     need(spec.solver.tol > 0, "solver.tol", spec.solver.tol, "must be > 0")
     need(0 < spec.solver.gmres_rtol < 1, "solver.gmres_rtol", spec.solver.gmres_rtol,
          "must be in (0, 1)")
+    need(spec.solver.gmres_rtol <= spec.solver.gmres_rtol_max < 1, "solver.gmres_rtol_max",
+         spec.solver.gmres_rtol_max, "must be in [solver.gmres_rtol, 1)")
     need(spec.solver.gmres_forcing >= 0, "solver.gmres_forcing", spec.solver.gmres_forcing,
          "must be >= 0")
     need(spec.solver.gmres_maxit >= 1, "solver.gmres_maxit", spec.solver.gmres_maxit,
