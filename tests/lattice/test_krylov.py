@@ -51,3 +51,43 @@ def test_element_products_match_the_assembled_matrix():
     element_matvec_free(pos[dofs], ke, x, out, 1.0)
     K = element_matrix(dofs, ke, ndof)[idx][:, idx]
     np.testing.assert_allclose(out, K @ x, rtol=1e-13, atol=1e-13)
+
+
+def test_gmres_with_another_first_direction_reaches_the_true_residual():
+    """Flexible first direction ``first = (z, M z)``: the residual test stays the true one."""
+    A, D, b = _system(seed=5)
+    M = spla.splu((A - D).tocsc())
+    z0 = np.random.default_rng(4).standard_normal(len(b))
+    x, it = gmres(M.solve, lambda z: D @ z, b, 1e-8, 40, first=(z0, (A - D) @ z0))
+    assert x is not None
+    assert np.linalg.norm(b - A @ x) <= 1.01e-8 * np.linalg.norm(b)
+
+
+def test_removed_beam_force_solved_from_the_woodbury_columns():
+    """``ke u_e`` of a removed beam = ``U[:, last] alpha`` on the free dofs, and
+    ``solve_span`` = the Woodbury solve of it (no triangular solve)."""
+    from qfwall.lattice.linsolve import LowRankSolver
+
+    rng = np.random.default_rng(6)
+    n = 40
+    B = rng.standard_normal((n, n))
+    K = sp.csr_matrix(B @ B.T + n * np.eye(n))
+    idx = np.setdiff1d(np.arange(n), [3, 17])
+    ls = LowRankSolver(30)
+    ls.refactor(K, idx)
+    for dofs in (np.array([0, 1, 2, 5, 6, 7]), np.array([3, 4, 8, 9, 10, 11])):
+        C = rng.standard_normal((6, 3))
+        ke = C @ C.T  # rank 3, like a beam
+        u = rng.standard_normal(n)
+        assert ls.remove_beams([(dofs, ke)], u[dofs])
+        sl, alpha = ls.last
+        f = np.zeros(n)
+        f[dofs] = ke @ u[dofs]
+        np.testing.assert_allclose(ls.span_vector(sl, alpha), f[idx], atol=1e-12)
+        np.testing.assert_allclose(ls.solve_span(sl, alpha), ls.solve(f[idx]), rtol=1e-10,
+                                   atol=1e-12)
+        K = K.tolil()
+        K[np.ix_(dofs, dofs)] -= ke
+        K = K.tocsr()
+        np.testing.assert_allclose(ls.solve(f[idx]),
+                                   spla.spsolve(K[idx][:, idx].tocsc(), f[idx]), rtol=1e-8)

@@ -75,13 +75,15 @@ def _arnoldi(V, H, k, w, cs, sn, g, dep_tol) -> int:
     return 1 if hn > 0.0 else 2
 
 
-def gmres(psolve, delta, b: np.ndarray, rtol: float, maxit: int):
+def gmres(psolve, delta, b: np.ndarray, rtol: float, maxit: int, first=None):
     """Right-preconditioned GMRES without restart for ``A x = b``, ``A = M + D``.
 
     ``psolve(v) = M^-1 v``; ``delta(z) = D z`` (cheap when A and M differ in a few
-    elements: ``A M^-1 v = v + D M^-1 v``). Written here rather than scipy's ``gmres`` to
-    stop on ``|b - A x| <= rtol |b|`` (the Givens residual, equal to the true one in exact
-    arithmetic with right preconditioning) and to count the iterations. Returns
+    elements: ``A M^-1 v = v + D M^-1 v``). ``first = (z, M z)``: another first
+    direction than ``M^-1 b`` (flexible GMRES: only ``A z`` has to be exact). Written
+    here rather than scipy's ``gmres`` to stop on ``|b - A x| <= rtol |b|`` (the Givens
+    residual, equal to the true one in exact arithmetic with right preconditioning) and to
+    count the iterations. Returns
     ``(x, iterations)``, ``x = None`` if not converged in ``maxit`` iterations.
     """
     beta = float(np.linalg.norm(b))
@@ -95,8 +97,13 @@ def gmres(psolve, delta, b: np.ndarray, rtol: float, maxit: int):
     g[0] = beta
     V[0] = b / beta
     for k in range(maxit):
-        Z[k] = psolve(V[k])
-        status = _arnoldi(V, H, k, V[k] + delta(Z[k]), cs, sn, g, 0.0)
+        if k == 0 and first is not None:
+            Z[0] = first[0]
+            w = first[1] + delta(Z[0])
+        else:
+            Z[k] = psolve(V[k])
+            w = V[k] + delta(Z[k])
+        status = _arnoldi(V, H, k, w, cs, sn, g, 0.0)
         if abs(g[k + 1]) <= rtol * beta or status == 2:
             y = np.linalg.solve(np.triu(H[: k + 1, : k + 1]), g[: k + 1])
             return Z[: k + 1].T @ y, k + 1
@@ -147,13 +154,22 @@ class ContactSolver:
         self.valid = False
         self.n_iter = 0
         self.n_solve = 0
+        self._hint = None
 
-    def remove_beam(self, dofs: np.ndarray, ke: np.ndarray) -> None:
+    def remove_beam(self, dofs: np.ndarray, ke: np.ndarray, u_e: np.ndarray | None = None):
+        """Record a removed beam in the base; with its end displacements ``u_e`` the next
+        solve (the re-solve at the same load, residual ``ke u_e`` + the previous one's
+        below the tolerance) starts GMRES from ``M^-1 ke u_e``, known without triangular
+        solve (:meth:`LowRankSolver.solve_span`): one solve less per removal."""
+        self._hint = None
         if self.valid:
-            self.valid = self.base.remove_beam(dofs, ke)
+            self.valid = self.base.remove_beams([(dofs, ke)], u_e)
+            if self.valid:
+                self._hint = self.base.last
 
     def invalidate(self) -> None:
         self.valid = False
+        self._hint = None
 
     def solve(self, K: sp.csr_matrix, cdofs: np.ndarray, cke: np.ndarray, idx: np.ndarray,
               r_free: np.ndarray, rtol: float | None = None) -> np.ndarray:
@@ -179,7 +195,15 @@ class ContactSolver:
                 element_matvec_free(bpos, bke, z, out, -1.0)
                 return out
 
-            x, it = gmres(self.base.solve, delta, r_free, rtol, self.maxit)
+            first = None
+            if attempt == 0 and self._hint is not None and self.base.last is self._hint:
+                beta = float(np.linalg.norm(r_free))
+                if beta > 0.0:
+                    sl, alpha = self._hint
+                    first = (self.base.solve_span(sl, alpha) / beta,
+                             self.base.span_vector(sl, alpha) / beta)
+            self._hint = None
+            x, it = gmres(self.base.solve, delta, r_free, rtol, self.maxit, first)
             self.n_iter += it
             if x is not None:
                 return x

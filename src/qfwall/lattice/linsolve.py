@@ -60,6 +60,7 @@ class LowRankSolver:
         self.n_lu_solve = 0  # triangular solves (columns) and their time
         self.t_lu_solve = 0.0
         self.m = 0
+        self.last = None
 
     def refactor(self, K: sp.csr_matrix, free_idx: np.ndarray) -> None:
         t0 = time.perf_counter()
@@ -74,6 +75,7 @@ class LowRankSolver:
         self.Z = np.empty((len(free_idx), self.max_rank), order="F")
         self.c = np.zeros(self.max_rank)
         self._cap = None  # LU of the capacitance matrix for the current m
+        self.last = None
         self.n_factor += 1
         self.t_factor += time.perf_counter() - t0
 
@@ -81,17 +83,26 @@ class LowRankSolver:
         """Record the removal of a beam (global dofs, element matrix); False = refactor needed."""
         return self.remove_beams([(dofs, ke)])
 
-    def remove_beams(self, beams: list) -> bool:
+    def remove_beams(self, beams: list, u_e: np.ndarray | None = None) -> bool:
         """Record the removal of beams ``[(dofs, ke), ...]`` (one multi-RHS solve for all);
-        False = refactor needed (nothing recorded)."""
+        False = refactor needed (nothing recorded).
+
+        ``u_e`` (one beam only): its end displacements; ``self.last = (slice, alpha)`` then
+        gives the force the beam exerted, ``ke u_e = U[:, slice] alpha`` on the free dofs,
+        the residual of the re-solve (:meth:`solve_span`: its solution without triangular
+        solve)."""
         cols = []
+        self.last = None
         for dofs, ke in beams:
             V, c = _lowrank(ke, -1.0)
+            alpha = -c * (V.T @ u_e) if u_e is not None else None  # ke = -V diag(c) V^T
             p = self.pos[dofs]
             V = np.where((p >= 0)[:, None], V, 0.0)
             nz = np.abs(V).sum(axis=0) > 0
             if nz.any():
                 cols.append((np.where(p >= 0, p, 0), V[:, nz], c[nz]))
+                if alpha is not None and len(beams) == 1:
+                    self.last = (slice(self.m, self.m + int(nz.sum())), alpha[nz])
         k = sum(len(c) for _, _, c in cols)
         if k == 0:
             return True
@@ -130,6 +141,20 @@ class LowRankSolver:
         y = self.lu.solve(r_free)
         self.t_lu_solve += time.perf_counter() - t0
         self.n_lu_solve += 1 if r_free.ndim == 1 else r_free.shape[1]
+        return self._correct(y)
+
+    def span_vector(self, sl: slice, alpha: np.ndarray) -> np.ndarray:
+        """``U[:, sl] alpha`` on the free dofs (recorded removal columns)."""
+        v = np.zeros(len(self.idx))
+        np.add.at(v, self.U_rows[sl].ravel(), (self.U_vals[sl] * alpha[:, None]).ravel())
+        return v
+
+    def solve_span(self, sl: slice, alpha: np.ndarray) -> np.ndarray:
+        """``K^{-1} U[:, sl] alpha`` without triangular solve: ``K0^{-1} U = Z``."""
+        return self._correct(self.Z[:, sl] @ alpha)
+
+    def _correct(self, y: np.ndarray) -> np.ndarray:
+        """Woodbury: ``K^{-1} r`` from ``y = K0^{-1} r``."""
         m = self.m
         if m == 0:
             return y

@@ -206,7 +206,7 @@ class Solver(EventDriven, PredictorCorrector):
         ni, nj = linked(self.L.bi[b]), linked(self.L.bj[b])
         return bool(np.intersect1d(ni, nj, assume_unique=True).size)
 
-    def remove_beam(self, b: int) -> None:
+    def remove_beam(self, b: int, u: np.ndarray | None = None) -> None:
         self._dropped += self.net.drop(np.array([b]))
         self.broken.append(int(b))
         n_active = int(self.active.sum())
@@ -223,7 +223,7 @@ class Solver(EventDriven, PredictorCorrector):
         else:
             if not self._refactor:
                 self._ls_pending.append((self.net.dofs[b], ke))
-            self.cls.remove_beam(self.net.dofs[b], ke)
+            self.cls.remove_beam(self.net.dofs[b], ke, None if u is None else u[self.net.dofs[b]])
 
     def _remove_groups(self) -> None:
         """Remove the independent groups that lack sufficient supports (§2.4.3)."""
@@ -365,8 +365,8 @@ class Solver(EventDriven, PredictorCorrector):
         self.timers["criterion"] += time.perf_counter() - t0
         return b if b >= 0 and P[b] > 1.0 else -1
 
-    def _break(self, b: int) -> None:
-        self.remove_beam(b)
+    def _break(self, b: int, u: np.ndarray | None = None) -> None:
+        self.remove_beam(b, u)
         # released groups: their external force no longer acts
         self._f_prev = np.where(np.repeat(self.active, 3), self._f_prev, 0.0)
 
@@ -383,7 +383,7 @@ class Solver(EventDriven, PredictorCorrector):
             b = self._most_critical(u)
             if b < 0:
                 break
-            self._break(b)
+            self._break(b, u)
         self.u = u
         return trial
 
