@@ -16,6 +16,11 @@
   ~5 new columns ``M^-1 e_d`` per solve (1.8 new particles per solve against the base),
   and a 6-column SuperLU solve costs 3.1 single ones (2.1 against 0.68 ms, session 4).
 
+Session 5: the base holds at most ``solver.contact_rank`` = 60 removed-beam columns (was
+150): refactorized more often it is also fresher for the contacts - seed 0 / 101: 13863 /
+14878 against 14885 / 15864 triangular solves, 110 / 164 against 87 / 144 factorizations,
+smaller Woodbury products; 45 left 13 against 9 unconverged equilibria on seed 101.
+
 Measured and rejected in session 4: recycling the last 8 preconditioned directions ``z``
 of the previous solves (kept with their lattice images ``K z``, so that their images under
 the current matrix need contact elements only, no triangular solve). First in the search

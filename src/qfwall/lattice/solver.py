@@ -114,6 +114,7 @@ class SolverOptions:
     gmres_rtol_max: float = 0.25
     gmres_forcing: float = 0.5
     gmres_maxit: int = 8
+    contact_rank: int = 60
     flip_average: bool = True
     depth_step: bool = True
     extrapolation: int = 2
@@ -158,7 +159,8 @@ class Solver(EventDriven, PredictorCorrector):
         self.broken: list[int] = []  # beam indices in the order they broke
         self.version = 0
         self.ls = LowRankSolver()  # lattice matrix (no contact)
-        self.cls = ContactSolver(maxit=self.opt.gmres_maxit)  # lattice + contacts
+        # lattice + contacts
+        self.cls = ContactSolver(maxit=self.opt.gmres_maxit, max_rank=self.opt.contact_rank)
         self.direct_below = 3000  # dofs: below, refactorize after each removal
         self._refactor = True
         self._ls_pending: list = []  # beam removals not yet recorded in self.ls

@@ -129,6 +129,8 @@ DOCS = {
         "gmres_rtol_max": "contact solves: largest relative tolerance of GMRES",
         "gmres_maxit": "contact solves: GMRES iterations before the preconditioner (a frozen "
                        "factorization) is refactorized",
+        "contact_rank": "contact solves: removed-beam Woodbury columns of the preconditioner "
+                        "before it is refactorized",
         "flip_average": "contacts that changed between stick and slip twice in an "
                         "equilibrium get the mean of the two tangents (anti-cycling)",
         "depth_step": "contact tangent: finite-difference step at most 1/100 of the overlap "
@@ -196,6 +198,8 @@ def validate(spec: TestSpec) -> None:
          spec.solver.gmres_rtol_max, "must be in [solver.gmres_rtol, 1)")
     need(spec.solver.gmres_forcing >= 0, "solver.gmres_forcing", spec.solver.gmres_forcing,
          "must be >= 0")
+    need(spec.solver.contact_rank >= 6, "solver.contact_rank", spec.solver.contact_rank,
+         "must be an integer >= 6")
     need(spec.solver.gmres_maxit >= 1, "solver.gmres_maxit", spec.solver.gmres_maxit,
          "must be >= 1")
     need(spec.solver.extrapolation >= 1, "solver.extrapolation", spec.solver.extrapolation,
