@@ -187,6 +187,8 @@ class Solver(EventDriven, PredictorCorrector):
         self.n_events = self.n_states = self.n_nonlinear = 0
         self.n_backtracks = 0
         self.n_flips = 0
+        self._p_pref = self.opt.extrapolation  # extrapolation order of the next guess
+        self._orders: list = []
 
     # ------------------------------------------------------------------ helpers
     def free(self) -> np.ndarray:
@@ -290,6 +292,7 @@ class Solver(EventDriven, PredictorCorrector):
                 n_smooth = 0
             else:
                 n_smooth = n_smooth + 1 if same else 1
+                self._rank_orders(hist[-1])
             hist = (hist + [self.u.copy()])[-(self.opt.extrapolation + 1):]
             dlam_last = dlam
             rows.append(self._record(step, pb.path[step], self._iters, self._res, self._f_prev))
@@ -318,22 +321,43 @@ class Solver(EventDriven, PredictorCorrector):
         the equilibria after the separation failed with it alone (897 unconverged against
         7). So after removals on a proportional path both are returned and
         :meth:`_nonlinear_increment` starts from the one with the smaller residual.
-        Returns a list of candidate increments.
+        The order used is chosen at the last increment without removal
+        (:meth:`_rank_orders`): the quadratic alone helped the tension test but not the
+        cyclic demo (l_p = 5 mm: 9542 against 7721 predictor iterations for the increment
+        repeated, 49 against 38 unconverged equilibria); the order closest to the equilibrium
+        reached: 8047, 41; the higher order only if it halves the error: 7566, 35 (tension,
+        seed 0: 4106 against 4110). Returns a list of candidate increments.
         """
         free = self.free()
         out = []
+        self._orders = []
         if n_smooth >= 0 and len(hist) >= 2:
-            p = min(max(n_smooth, 1), self.opt.extrapolation, len(hist) - 1)
-            # forward difference of order p + 1 set to zero: u_{n+1} = sum_j c_j u_{n-j}
-            coef = [(-1) ** j * comb(p + 1, j + 1) for j in range(p + 1)]
-            guess = sum(c * hist[-1 - j] for j, c in enumerate(coef)) - hist[-1]
-            out.append(np.where(free, guess, 0.0))
+            p_max = min(max(n_smooth, 1), self.opt.extrapolation, len(hist) - 1)
+            for p in range(1, p_max + 1):
+                # forward difference of order p + 1 set to zero: u_{n+1} = sum_j c_j u_{n-j}
+                coef = [(-1) ** j * comb(p + 1, j + 1) for j in range(p + 1)]
+                guess = sum(c * hist[-1 - j] for j, c in enumerate(coef)) - hist[-1]
+                self._orders.append(np.where(free, guess, 0.0))
+            out.append(self._orders[min(self._p_pref, p_max) - 1])
         if n_smooth == 0 and lam_a is not None:
             k = int(np.argmax(np.abs(lam_a)))
             q = lam_b[k] / lam_a[k] if lam_a[k] != 0 else 0.0
             if q > 0 and np.allclose(lam_b, q * lam_a, rtol=1e-9, atol=0.0):
                 out.append(np.where(free, (q - 1.0) * hist[-1], 0.0))
         return out or [np.zeros(self.ndof)]
+
+    def _rank_orders(self, u_n: np.ndarray) -> None:
+        """After an increment without removal: the extrapolation order whose guess was
+        closest to the equilibrium reached is used at the next increment."""
+        if len(self._orders) >= 2:
+            du = np.where(self.free(), self.u - u_n, 0.0)
+            err = [np.linalg.norm(du - g) for g in self._orders]
+            # a higher order has to halve the error of the lower one to be chosen
+            p = 1
+            for q in range(1, len(err)):
+                if err[q] < 0.5 * err[p - 1]:
+                    p = q + 1
+            self._p_pref = p
 
     def _account(self, u: np.ndarray, lam: np.ndarray, f_int: np.ndarray | None = None) -> None:
         """Energies between the previous equilibrium state and ``u`` at load ``lam``."""
