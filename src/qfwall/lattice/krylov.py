@@ -16,6 +16,16 @@
   ~5 new columns ``M^-1 e_d`` per solve (1.8 new particles per solve against the base),
   and a 6-column SuperLU solve costs 3.1 single ones (2.1 against 0.68 ms, session 4).
 
+Session 5, what limits GMRES (3 iterations per solve even at a tolerance of 0.1): dumped
+solves show the residual on one or two particles, and ``(A - M) M^-1 r`` ~ 0.25 |r| coming
+from one contact that is new since the base or changed by 50 %. Measured and rejected: a
+two-level preconditioner ``z = z1 + E_S A_SS^-1 E_S^T (v - A z1)`` on the dofs of the up
+to 30 (150) particles of the contacts changed by > 10 % (12187 (12209) against 13681 GMRES
+iterations, no time saved): a local correction moves bonded particles against their
+neighbours, the coupling needs the global response ``M^-1 E_S``. Low-rank updates of the
+base for the contacts changed by > 30 % would need ~1 update (1.9 columns) per solve
+(3925 over 3962 solves, counted), as many column solves as the GMRES iterations saved.
+
 Session 5: the base holds at most ``solver.contact_rank`` = 60 removed-beam columns (was
 150): refactorized more often it is also fresher for the contacts - seed 0 / 101: 13863 /
 14878 against 14885 / 15864 triangular solves, 110 / 164 against 87 / 144 factorizations,

@@ -18,6 +18,12 @@ GMRES iterations on the exact matrix), float32 factors (residual 3e-2), the ``re
 ``panel_size`` options (no change); in the run, reusing the first minimum-degree ordering
 (matrix permuted, NATURAL order: 25.6 against 21.4 ms per refactorization with the
 permutation) and the Woodbury correction in one Numba loop (no measurable change).
+Session 5, own triangular solves in Numba on SuperLU's factors (7100 dofs, 0.24 M entries in
+L, symmetric pattern, perm_r = perm_c): column sweeps over L and U 0.64 ms, supernodal
+panels 0.56 ms, the same over L alone (``U = D L^T`` of a symmetrized preconditioner)
+0.57 ms, relaxed supernodes (width 16-128, explicit zeros) 0.67-1.9 ms, against 0.6-0.8 ms
+for ``SuperLU.solve`` on the same (shared) machine: the solves are bound by the short
+columns (mean supernode width 4), not by memory; not worth a second factor format.
 """
 
 from __future__ import annotations

@@ -52,6 +52,15 @@ SuperLU triangular solves (0.71 ms each: 12.4 s) and 154 factorizations (3.4 s) 
 contact linearisation ~2.4 s, detection ~1.8 s, Woodbury corrections ~2 s, sparse
 products K u ~1.2 s, GMRES bookkeeping ~1.1 s. Session 4 removed shapely from the Verlet
 rebuild (1.0 s) and from the mesh (0.9 s).
+
+Session 5 (same test, cProfile, machine load ~4): 25.1 s CPU; 4109 predictor iterations
+(extrapolated initial guesses, :meth:`Solver._extrapolate`), 12168 GMRES iterations, 110
+factorizations: 13863 triangular solves 10.4 s, factorizations 2.4 s, contact
+linearisation 1.9 s, detection 1.4 s, K u 1.0 s, Woodbury corrections ~1 s, GMRES
+bookkeeping ~0.9 s, removed-beam columns of the contact preconditioner 1.6 s. 2378
+equilibria: 1497 first equilibria of an increment (1319 predictor iterations) and 881
+re-solves after a removal (2735 iterations, ~3.1 each: residual ~0.1 -> 1e-4 -> 1e-7,
+each step limited by the GMRES tolerance floor or by contacts appearing).
 """
 
 from __future__ import annotations
