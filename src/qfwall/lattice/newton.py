@@ -152,7 +152,11 @@ class PredictorCorrector:
         differences (5 instead of 8 evaluations per contact) gave 690: rejected. Reusing
         a contact's tangent while its particles moved by less than 1e-3 (1e-2) of its
         overlap depth (20 % (57 %) of the evaluations on the tension test, seed 0) saved no
-        measurable time (4752 (5256) against 4749 predictor iterations): rejected."""
+        measurable time (4752 (5256) against 4749 predictor iterations): rejected. Session 5:
+        the previous increment's last tangent reused at the first iteration of an increment
+        when the contact set is unchanged: seed 0 / 101 4287 / 4123 against 4106 / 3922
+        predictor iterations, 14072 / 15311 against 13794 / 14726 triangular solves, CPU
+        within the noise (22.4 / 22.9 against 21.4 / 24.5 s): rejected."""
         X, verts, nv = self.L.centres, self.L.verts, self.L.nverts
         E, mu = self.mat.E_bar, self.mat.mu
         h = 1e-8 * self.L.l_p
