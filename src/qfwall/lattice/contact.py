@@ -19,7 +19,7 @@ import scipy.sparse as sp
 
 from qfwall.lattice.geometry import (  # noqa: F401 - narrow_phase, broad_phase re-exported
     _BUF,
-    _geometry,
+    _geometry_cs,
     broad_phase,
     narrow_phase,
 )
@@ -143,6 +143,9 @@ def contact_jacobians(X, u, du, verts, nverts, ci, cj, lc, ut0, dus0, E, mu, h, 
     for q in range(m):
         i = ci[q]
         j = cj[q]
+        # cos, sin of the rotations: recomputed only for the perturbed rotation
+        c_i, s_i = np.cos(u[i, 2]), np.sin(u[i, 2])
+        c_j, s_j = np.cos(u[j, 2]), np.sin(u[j, 2])
         for a in (0, 1, 2, 5):
             p = i if a < 3 else j
             c = a % 3
@@ -152,7 +155,13 @@ def contact_jacobians(X, u, du, verts, nverts, ci, cj, lc, ut0, dus0, E, mu, h, 
             for sgn in (1.0, -1.0):
                 up[p, c] = u[p, c] + sgn * hc
                 dup[p, c] = du[p, c] + sgn * hc
-                S, L, nx_, ny_, cx, cy = _geometry(X, up, verts, nverts, i, j, P, Q, R)
+                ci_, si_, cj_, sj_ = c_i, s_i, c_j, s_j
+                if a == 2:
+                    ci_, si_ = np.cos(up[i, 2]), np.sin(up[i, 2])
+                elif a == 5:
+                    cj_, sj_ = np.cos(up[j, 2]), np.sin(up[j, 2])
+                S, L, nx_, ny_, cx, cy = _geometry_cs(X, up, verts, nverts, i, j, P, Q, R,
+                                                      ci_, si_, cj_, sj_)
                 S -= area_tol
                 f6 = fp if sgn > 0 else fm
                 if S > 0.0:

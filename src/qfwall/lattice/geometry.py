@@ -94,8 +94,12 @@ def broad_phase(Xc: np.ndarray, radius: np.ndarray, active: np.ndarray, cell: fl
 def _placed(X, u, verts, nverts, i, o, out):
     """Vertices of particle ``i`` at ``u``, relative to the current centre of particle ``o``
     (a local frame: see :func:`_geometry`)."""
-    c = np.cos(u[i, 2])
-    s = np.sin(u[i, 2])
+    return _placed_cs(X, u, verts, nverts, i, o, np.cos(u[i, 2]), np.sin(u[i, 2]), out)
+
+
+@numba.njit(cache=True)
+def _placed_cs(X, u, verts, nverts, i, o, c, s, out):
+    """:func:`_placed` with ``c, s = cos, sin`` of the rotation of ``i`` given."""
     ox = (X[i, 0] - X[o, 0]) + (u[i, 0] - u[o, 0])
     oy = (X[i, 1] - X[o, 1]) + (u[i, 1] - u[o, 1])
     for k in range(nverts[i]):
@@ -109,11 +113,19 @@ def _placed(X, u, verts, nverts, i, o, out):
 @numba.njit(cache=True)
 def clip_convex(P: np.ndarray, nP: int, Q: np.ndarray, nQ: int, out: np.ndarray) -> int:
     """Sutherland–Hodgman: ``P ∩ Q`` for convex CCW polygons; returns the vertex count."""
-    buf = np.empty((_BUF, 2))
+    return _clip_into(P, nP, Q, nQ, out, np.empty((_BUF, 2)))
+
+
+@numba.njit(cache=True)
+def _clip_into(P, nP, Q, nQ, out, buf) -> int:
+    """:func:`clip_convex` with the scratch buffer ``buf`` given (it may be ``P``, which is
+    then overwritten): the clipped polygon alternates between ``out`` and ``buf``, no
+    allocation and no copy per edge (the contact linearisation clips ~5 M times per
+    2500-particle tension test)."""
+    src = P
+    dst = out
     n = nP
-    for k in range(n):
-        out[k, 0] = P[k, 0]
-        out[k, 1] = P[k, 1]
+    in_out = False  # the current polygon (src) is out
     for e in range(nQ):
         if n == 0:
             return 0
@@ -123,34 +135,50 @@ def clip_convex(P: np.ndarray, nP: int, Q: np.ndarray, nQ: int, out: np.ndarray)
         by = Q[(e + 1) % nQ, 1]
         ex = bx - ax
         ey = by - ay
-        for k in range(n):
-            buf[k, 0] = out[k, 0]
-            buf[k, 1] = out[k, 1]
         m = 0
         for k in range(n):
-            px = buf[k, 0]
-            py = buf[k, 1]
-            qx = buf[(k + 1) % n, 0]
-            qy = buf[(k + 1) % n, 1]
+            px = src[k, 0]
+            py = src[k, 1]
+            k1 = k + 1 if k + 1 < n else 0
+            qx = src[k1, 0]
+            qy = src[k1, 1]
             sp_ = ex * (py - ay) - ey * (px - ax)  # >= 0: inside (left of edge)
             sq = ex * (qy - ay) - ey * (qx - ax)
             if sp_ >= 0.0:
-                out[m, 0] = px
-                out[m, 1] = py
+                dst[m, 0] = px
+                dst[m, 1] = py
                 m += 1
             if (sp_ >= 0.0) != (sq >= 0.0):
                 tt = sp_ / (sp_ - sq)
-                out[m, 0] = px + tt * (qx - px)
-                out[m, 1] = py + tt * (qy - py)
+                dst[m, 0] = px + tt * (qx - px)
+                dst[m, 1] = py + tt * (qy - py)
                 m += 1
             if m >= _BUF - 2:
                 break
         n = m
+        if e % 2 == 0:
+            src = out
+            dst = buf
+        else:
+            src = buf
+            dst = out
+        in_out = e % 2 == 0
+    if not in_out:  # result in buf (or P, nQ = 0): copy to out
+        for k in range(n):
+            out[k, 0] = src[k, 0]
+            out[k, 1] = src[k, 1]
     return n
 
 
 @numba.njit(cache=True)
 def _geometry(X, u, verts, nverts, i, j, P, Q, R):
+    """:func:`_geometry_cs` with the rotations' cosines and sines computed from ``u``."""
+    return _geometry_cs(X, u, verts, nverts, i, j, P, Q, R, np.cos(u[i, 2]), np.sin(u[i, 2]),
+                        np.cos(u[j, 2]), np.sin(u[j, 2]))
+
+
+@numba.njit(cache=True)
+def _geometry_cs(X, u, verts, nverts, i, j, P, Q, R, ci_, si_, cj_, sj_):
     """Intersection of the placed polygons i, j: (S_r, L_c, n_x, n_y, C_x, C_y); S_r = 0
     if they do not overlap. ``n`` is normal to the longest segment, oriented from i to j.
 
@@ -161,9 +189,9 @@ def _geometry(X, u, verts, nverts, i, j, P, Q, R):
     it was the whole residual (1e-4 N on the contact particles, 2e-6 N elsewhere) of the
     equilibria stuck at 5e-7 .. 1e-6 after the specimen separated. Local coordinates
     (~l_p) bring it to ~1e-21 m^2."""
-    nP = _placed(X, u, verts, nverts, i, i, P)
-    nQ = _placed(X, u, verts, nverts, j, i, Q)
-    nr = clip_convex(P, nP, Q, nQ, R)
+    nP = _placed_cs(X, u, verts, nverts, i, i, ci_, si_, P)
+    nQ = _placed_cs(X, u, verts, nverts, j, i, cj_, sj_, Q)
+    nr = _clip_into(P, nP, Q, nQ, R, P)  # P is scratch from here on
     if nr < 3:
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     x0 = R[0, 0]

@@ -90,12 +90,14 @@ def _arnoldi(V, H, k, w, cs, sn, g, dep_tol) -> int:
     return 1 if hn > 0.0 else 2
 
 
-def gmres(psolve, delta, b: np.ndarray, rtol: float, maxit: int, first=None):
+def gmres(psolve, delta, b: np.ndarray, rtol: float, maxit: int, first=None, work=None):
     """Right-preconditioned GMRES without restart for ``A x = b``, ``A = M + D``.
 
     ``psolve(v) = M^-1 v``; ``delta(z) = D z`` (cheap when A and M differ in a few
     elements: ``A M^-1 v = v + D M^-1 v``). ``first = (z, M z)``: another first
-    direction than ``M^-1 b`` (flexible GMRES: only ``A z`` has to be exact). Written
+    direction than ``M^-1 b`` (flexible GMRES: only ``A z`` has to be exact). ``work``:
+    a dict kept by the caller for the Krylov bases (two (maxit, n) blocks, 1 MB at 7100
+    dofs: allocated at each call they were fresh pages to fault in). Written
     here rather than scipy's ``gmres`` to stop on ``|b - A x| <= rtol |b|`` (the Givens
     residual, equal to the true one in exact arithmetic with right preconditioning) and to
     count the iterations. Returns
@@ -105,12 +107,16 @@ def gmres(psolve, delta, b: np.ndarray, rtol: float, maxit: int, first=None):
     if beta == 0.0:
         return np.zeros_like(b), 0
     n = len(b)
-    V = np.empty((maxit + 1, n))
-    Z = np.empty((maxit, n))
+    if work is None:
+        work = {}
+    V, Z = work.get("V"), work.get("Z")
+    if V is None or V.shape != (maxit + 1, n):
+        V = work["V"] = np.empty((maxit + 1, n))
+        Z = work["Z"] = np.empty((maxit, n))
     H = np.zeros((maxit + 1, maxit))
     cs, sn, g = np.zeros(maxit), np.zeros(maxit), np.zeros(maxit + 1)
     g[0] = beta
-    V[0] = b / beta
+    np.divide(b, beta, out=V[0])
     for k in range(maxit):
         if k == 0 and first is not None:
             Z[0] = first[0]
@@ -120,7 +126,8 @@ def gmres(psolve, delta, b: np.ndarray, rtol: float, maxit: int, first=None):
             w = V[k] + delta(Z[k])
         status = _arnoldi(V, H, k, w, cs, sn, g, 0.0)
         if abs(g[k + 1]) <= rtol * beta or status == 2:
-            y = np.linalg.solve(np.triu(H[: k + 1, : k + 1]), g[: k + 1])
+            # H[:k+1, :k+1] is upper triangular (the Givens rotations zero H[j+1, j])
+            y = np.linalg.solve(H[: k + 1, : k + 1], g[: k + 1])
             return Z[: k + 1].T @ y, k + 1
     return None, maxit
 
@@ -170,6 +177,7 @@ class ContactSolver:
         self.n_iter = 0
         self.n_solve = 0
         self._hint = None
+        self._work: dict = {}  # GMRES bases, reused
 
     def remove_beam(self, dofs: np.ndarray, ke: np.ndarray, u_e: np.ndarray | None = None):
         """Record a removed beam in the base; with its end displacements ``u_e`` the next
@@ -218,7 +226,7 @@ class ContactSolver:
                     first = (self.base.solve_span(sl, alpha) / beta,
                              self.base.span_vector(sl, alpha) / beta)
             self._hint = None
-            x, it = gmres(self.base.solve, delta, r_free, rtol, self.maxit, first)
+            x, it = gmres(self.base.solve, delta, r_free, rtol, self.maxit, first, self._work)
             self.n_iter += it
             if x is not None:
                 return x

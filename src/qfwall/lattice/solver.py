@@ -166,6 +166,8 @@ class Solver(EventDriven, PredictorCorrector):
         self.detector = ContactDetector(lattice)
         self.u = np.zeros(self.ndof)
         self.broken: list[int] = []  # beam indices in the order they broke
+        self._is_broken = np.zeros(lattice.nb, bool)
+        self._n_groups = 0  # calls of _remove_groups (cache key of free(), _bonded())
         self.version = 0
         self.ls = LowRankSolver()  # lattice matrix (no contact)
         # lattice + contacts
@@ -201,11 +203,23 @@ class Solver(EventDriven, PredictorCorrector):
 
     # ------------------------------------------------------------------ helpers
     def free(self) -> np.ndarray:
-        return ~self.fixed & np.repeat(self.active, 3)
+        """Free dofs (bool, read-only: cached until the next removal, ~9000 calls a test)."""
+        key = (self.version, self._n_groups)
+        if getattr(self, "_free_key", None) != key:
+            self._free = ~self.fixed & np.repeat(self.active, 3)
+            self._free.flags.writeable = False
+            self._free_key = key
+        return self._free
 
     def _bonded(self) -> np.ndarray:
-        """Beams that exclude contact between their particles (intact, stiffness > 0)."""
-        return self.net.intact & (self.net.scale > 0)
+        """Beams that exclude contact between their particles (intact, stiffness > 0);
+        read-only, cached like :meth:`free`."""
+        key = (self.version, self._n_groups)
+        if getattr(self, "_bonded_key", None) != key:
+            self._bonded_mask = self.net.intact & (self.net.scale > 0)
+            self._bonded_mask.flags.writeable = False
+            self._bonded_key = key
+        return self._bonded_mask
 
     def _still_linked(self, b: int) -> bool:
         """True if the ends of the removed beam ``b`` keep a common bonded neighbour: the
@@ -221,7 +235,9 @@ class Solver(EventDriven, PredictorCorrector):
 
     def remove_beam(self, b: int, u: np.ndarray | None = None) -> None:
         self._dropped += self.net.drop(np.array([b]))
+        self._bonded_key = None
         self.broken.append(int(b))
+        self._is_broken[b] = True
         n_active = int(self.active.sum())
         if not self._still_linked(b):
             self._remove_groups()
@@ -241,6 +257,7 @@ class Solver(EventDriven, PredictorCorrector):
     def _remove_groups(self) -> None:
         """Remove the independent groups that lack sufficient supports (§2.4.3)."""
         t0 = time.perf_counter()
+        self._n_groups += 1  # invalidates free() and _bonded()
         on = self.net.intact & (self.net.scale > 0)
         bi, bj = self.L.bi[on], self.L.bj[on]
         g = sp.coo_matrix((np.ones(len(bi)), (bi, bj)), shape=(self.n, self.n))
@@ -466,9 +483,10 @@ class Solver(EventDriven, PredictorCorrector):
     def _record(self, step, lam, iters, res, f_ext) -> dict:
         nb = len(self.broken)
         nc = len(self.c_keys)
-        if nb and nc:
-            bk = self.L.bi[self.broken] * self.n + self.L.bj[self.broken]
-            closed = int(np.isin(self.c_keys, bk).sum())
+        if nb and nc:  # contacts on broken beams (the beam keys are sorted, mesh.generate)
+            bkeys = self.detector.beam_keys
+            pos = np.minimum(np.searchsorted(bkeys, self.c_keys), len(bkeys) - 1)
+            closed = int(np.count_nonzero((bkeys[pos] == self.c_keys) & self._is_broken[pos]))
         else:
             closed = 0
         row = {

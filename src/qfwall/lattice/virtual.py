@@ -54,6 +54,8 @@ def _central_gradient(lattice: Lattice):
 
 
 def _gauge(lattice, sel, pinv):
+    fits = {}  # removed particles: the refit's pseudo-inverse per set of gauge particles
+
     def measure(solver, u):
         U = u.reshape(-1, 3)
         ok = solver.active[sel]
@@ -61,8 +63,12 @@ def _gauge(lattice, sel, pinv):
             gx, gy = pinv @ U[sel, 0], pinv @ U[sel, 1]
         else:  # removed particles: refit on what is left
             s = sel[ok]
-            A = np.column_stack((np.ones(len(s)), lattice.centres[s]))
-            p = np.linalg.pinv(A)
+            key = ok.tobytes()
+            if key not in fits:
+                fits.clear()
+                A = np.column_stack((np.ones(len(s)), lattice.centres[s]))
+                fits[key] = np.linalg.pinv(A)
+            p = fits[key]
             gx, gy = p @ U[s, 0], p @ U[s, 1]
         return {"eps_xx_c": float(gx[1]), "eps_yy_c": float(gy[2]),
                 "gamma_c": float(gx[2] + gy[1])}
