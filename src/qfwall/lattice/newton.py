@@ -10,14 +10,35 @@ from __future__ import annotations
 
 import time
 
+import numba
 import numpy as np
 
 from qfwall.lattice.contact import ContactSet, contact_forces, contact_jacobians
 from qfwall.lattice.linsolve import LowRankSolver
 
 
+@numba.njit(cache=True)
+def _lookup2(sorted_keys, keys, a, b):
+    """:func:`_lookup` of two value arrays in one pass."""
+    m = len(keys)
+    oa = np.zeros(m)
+    ob = np.zeros(m)
+    n = len(sorted_keys)
+    if n == 0:
+        return oa, ob
+    pos = np.searchsorted(sorted_keys, keys)
+    for q in range(m):
+        p = min(pos[q], n - 1)
+        if sorted_keys[p] == keys[q]:
+            oa[q] = a[p]
+            ob[q] = b[p]
+    return oa, ob
+
+
 def _lookup(sorted_keys: np.ndarray, keys: np.ndarray, *values: np.ndarray):
     """Values of ``keys`` in the committed history (0 for keys not present)."""
+    if len(values) == 2:  # the solver's case, ~8000 calls a test: Numba
+        return _lookup2(sorted_keys, keys, values[0], values[1])
     if len(sorted_keys) == 0 or len(keys) == 0:
         return tuple(np.zeros(len(keys)) for _ in values)
     pos = np.minimum(np.searchsorted(sorted_keys, keys), len(sorted_keys) - 1)
