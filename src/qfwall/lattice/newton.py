@@ -46,6 +46,25 @@ def _lookup(sorted_keys: np.ndarray, keys: np.ndarray, *values: np.ndarray):
     return tuple(np.where(old, v[pos], 0.0) for v in values)
 
 
+@numba.njit(cache=True)
+def _flip_counts(keys, st, keys0, st0, nflip0):
+    """Status-change counts of the contacts ``keys`` (status ``st``) continuing those of the
+    previous iterate (``keys0``, ``st0``, ``nflip0``; unique keys); 0 for new contacts."""
+    nflip = np.zeros(len(keys), np.int64)
+    n0 = len(keys0)
+    if n0 == 0:
+        return nflip
+    order = np.argsort(keys0)
+    sk = keys0[order]
+    pos = np.searchsorted(sk, keys)
+    for q in range(len(keys)):
+        p = min(pos[q], n0 - 1)
+        if sk[p] == keys[q]:
+            b = order[p]
+            nflip[q] = nflip0[b] + ((st[q] > 0) != (st0[b] > 0))
+    return nflip
+
+
 def _status(Ft: np.ndarray, dus: np.ndarray, dus0: np.ndarray) -> np.ndarray:
     """Stick (0) / slip (1: F_t > 0, 2: F_t < 0) of each contact from its return mapping
     (a slipping contact has updated its slip)."""
@@ -140,11 +159,11 @@ class PredictorCorrector:
         """Contacts cycling between stick and slip: status changed at least twice over the
         iterates of this equilibrium (bool). Records this iterate's status and change count
         (``self._last_status``, reset per equilibrium)."""
-        nflip = np.zeros(len(keys), np.int64)
         last = getattr(self, "_last_status", None)
         if last is not None and self.opt.flip_average and len(keys):
-            _, a, b = np.intersect1d(keys, last[0], assume_unique=True, return_indices=True)
-            nflip[a] = last[2][b] + ((st[a] > 0) != (last[1][b] > 0))
+            nflip = _flip_counts(keys, st, last[0], last[1], last[2])
+        else:
+            nflip = np.zeros(len(keys), np.int64)
         self._last_status = (keys, st, nflip)
         return nflip >= 2
 
