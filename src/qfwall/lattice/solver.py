@@ -61,6 +61,12 @@ bookkeeping ~0.9 s, removed-beam columns of the contact preconditioner 1.6 s. 23
 equilibria: 1497 first equilibria of an increment (1319 predictor iterations) and 881
 re-solves after a removal (2735 iterations, ~3.1 each: residual ~0.1 -> 1e-4 -> 1e-7,
 each step limited by the GMRES tolerance floor or by contacts appearing).
+Session 5, second pass (cProfile, same counters): the ~4 s outside the timers were K u in
+:meth:`_forces` (6750 sparse products, 0.9 s), the Woodbury columns of removed beams (1.4 s)
+and per-iteration NumPy bookkeeping; the polygon clip allocated a buffer and copied the
+polygon per edge (contact linearisation 1.86 -> 1.42 s, detection 1.20 -> 1.14 s under
+cProfile). With the clip, GMRES bases, masks, lookups and gauge fits made allocation-free
+or cached (results bitwise unchanged): 21.3 -> 19.8 s CPU at 0.64 ms per triangular solve.
 """
 
 from __future__ import annotations
