@@ -31,6 +31,16 @@ Session 5: the base holds at most ``solver.contact_rank`` = 60 removed-beam colu
 14878 against 14885 / 15864 triangular solves, 110 / 164 against 87 / 144 factorizations,
 smaller Woodbury products; 45 left 13 against 9 unconverged equilibria on seed 101.
 
+Session 5, measured and rejected: the base factorized in float32 (``splu`` of
+``K0.astype(float32)``, Woodbury in float64). Its forward error is ~1e-4 but its residual
+``|K0 z - v| / |v|`` ~3e-2 (stiffness contrast), so ``A M^-1 v = v + D M^-1 v`` no longer
+holds: with it the true residual was 6e-3 at a GMRES tolerance of 1e-10 (synthetic
+matrix, contrast 1e5), so the products need ``K0 z`` in full (float64, 0.09 ms per
+iteration). Tension seed 0, 5 + 5 runs alternated: 20.87 against 20.67 s CPU mean
+(triangular-solve timer 8.62 against 9.17 s, factorizations 2.16 against 2.37 s, the full
+products ~1.1 s for 12 220 iterations; 4141 against 4106 predictor iterations, physics
+within 5e-5): not kept.
+
 Measured and rejected in session 4: recycling the last 8 preconditioned directions ``z``
 of the previous solves (kept with their lattice images ``K z``, so that their images under
 the current matrix need contact elements only, no triangular solve). First in the search
