@@ -73,7 +73,7 @@ def _loop_work(loop: list[np.ndarray], steps: int = 2000) -> tuple[float, dict]:
 
 
 @pytest.mark.xfail(strict=True, reason="spec's incremental crack stress has no potential: the "
-                   "reversed loop creates ~160 J/m^3 per cycle with nothing dissipated")
+                   "reversed loop creates ~156 J/m^3 per cycle with nothing dissipated")
 def test_closed_strain_loop_does_no_net_work():
     """A closed strain cycle at fixed internal variables (D, I_max, no sliding) must do no net
     work on an elastic-damage law whatever its direction (otherwise one direction creates
