@@ -9,6 +9,7 @@ records (:mod:`qfwall.identify.chain`).
 
 from __future__ import annotations
 
+import multiprocessing
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -64,7 +65,10 @@ def run_many(camp: Campaign, spec: dict, n: int, offset: int = 0) -> list[dict]:
     jobs = [(spec, camp.seed + offset + i) for i in range(n)]
     if camp.workers <= 1 or n == 1:
         return [_one(j) for j in jobs]
-    with ProcessPoolExecutor(max_workers=min(camp.workers, n)) as ex:
+    # spawn, as qfwall.lattice.campaign: forking a process that holds threads (MPI, BLAS)
+    # may deadlock the children (Python 3.13 warns about it)
+    with ProcessPoolExecutor(max_workers=min(camp.workers, n),
+                             mp_context=multiprocessing.get_context("spawn")) as ex:
         return list(ex.map(_one, jobs))
 
 
