@@ -228,10 +228,10 @@ def written_steps(folder: Path, series: str = "fields", field: str = "D") -> dic
     return out
 
 
-def nearest_written_step(folder: Path, c: dict, load: float) -> int | None:
-    """The step with fields written whose force is nearest ``load`` (N), on the first
-    branch reaching it (|F| up to its first maximum at or beyond ``load``)."""
-    written = written_steps(folder)
+def nearest_written_step(written: dict[int, Path], c: dict, load: float) -> int | None:
+    """The step among ``written`` (:func:`written_steps`) whose force is nearest ``load``
+    (N), on the first branch reaching it (|F| up to its first maximum at or beyond
+    ``load``)."""
     if not written:
         return None
     F = force_of(c)
@@ -252,12 +252,13 @@ def _web_material(case: dict) -> int:
     return 0
 
 
-def web_map(folder: Path, step: int, case: dict) -> dict[str, np.ndarray]:
-    """Web cell fields on the (x, y) grid, thickness-weighted mean over z: edges ``xe``,
-    ``ye`` and images ``eps_f_max``, ``eps_xx`` (ny, nx)."""
+def web_map(h5: Path, step: int, case: dict) -> dict[str, np.ndarray]:
+    """Web cell fields of ``step`` in the fields file ``h5`` on the (x, y) grid,
+    thickness-weighted mean over z: edges ``xe``, ``ye`` and images ``eps_f_max``,
+    ``eps_xx`` (ny, nx)."""
     import h5py
 
-    with h5py.File(written_steps(folder)[step], "r") as f:
+    with h5py.File(h5, "r") as f:
         X = f["Mesh/mesh/geometry"][...]
         T = f["Mesh/mesh/topology"][...]
         mat = f[f"Function/material/{step}"][:, 0]
@@ -282,15 +283,16 @@ def web_map(folder: Path, step: int, case: dict) -> dict[str, np.ndarray]:
     return out
 
 
-def web_stress_state(folder: Path, step: int, case: dict) -> dict[str, float]:
-    """Where the web is damaged and how it is stressed at a written step: volume fractions
+def web_stress_state(h5: Path, step: int, case: dict) -> dict[str, float]:
+    """Where the web is damaged and how it is stressed at ``step`` of the fields file
+    ``h5``: volume fractions
     of the web with ``D > 0.5`` (``damaged``), of those the part whose most compressive
     principal stress exceeds in magnitude 3 x the largest (``compressed``: a strut, crushing
     side) vs the rest (tension cracks), and the volume-weighted 1 % quantile and minimum of
     the most compressive principal stress ``sig_3`` (Pa) over the web."""
     import h5py
 
-    with h5py.File(written_steps(folder)[step], "r") as f:
+    with h5py.File(h5, "r") as f:
         X = f["Mesh/mesh/geometry"][...]
         T = f["Mesh/mesh/topology"][...]
         mat = f[f"Function/material/{step}"][:, 0]
@@ -312,10 +314,10 @@ def web_stress_state(folder: Path, step: int, case: dict) -> dict[str, float]:
             "sig3_min": float(s3.min()), "sig1_max": float(s1.max())}
 
 
-def plot_crack(folder: Path, step: int, force: float, case: dict, png: Path) -> None:
+def plot_crack(h5: Path, step: int, force: float, case: dict, png: Path) -> None:
     import matplotlib.pyplot as plt
 
-    m = web_map(folder, step, case)
+    m = web_map(h5, step, case)
     fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     for ax, name, cmap in ((axes[0], "eps_f_max", "magma_r"), (axes[1], "eps_xx", "RdBu_r")):
         img = m[name]
@@ -334,13 +336,13 @@ def plot_crack(folder: Path, step: int, force: float, case: dict, png: Path) -> 
     plt.close(fig)
 
 
-def plot_rebar(folder: Path, step: int, force: float, png: Path) -> float | None:
-    """Bars of the front face (z > 0) coloured by axial plastic strain; returns its max."""
+def plot_rebar(h5: Path | None, step: int, force: float, png: Path) -> float | None:
+    """Bars of the front face (z > 0) coloured by axial plastic strain at ``step`` of the
+    rebar file ``h5``; returns its max (None without a file)."""
     import h5py
     import matplotlib.pyplot as plt
     from matplotlib.collections import LineCollection
 
-    h5 = written_steps(folder, "rebar", "rebar_eps_p").get(step)
     if h5 is None:
         return None
     with h5py.File(h5, "r") as f:
@@ -384,31 +386,28 @@ def summary(c: dict[str, np.ndarray], rows: list[dict]) -> list[str]:
     return lines
 
 
-def peak_lines(folder: Path, c: dict[str, np.ndarray], case: dict) -> list[str]:
-    """Web stress state (:func:`web_stress_state`) at the written step nearest the peak
-    force, and at the last written step when the run went past the peak."""
+def peak_lines(fields: dict[int, Path], c: dict[str, np.ndarray], case: dict) -> list[str]:
+    """Web stress state (:func:`web_stress_state`) at the written step (``fields``, from
+    :func:`written_steps`) nearest the peak force, and at the last written step when the
+    run went past the peak."""
     F = force_of(c)
     k = int(np.argmax(np.abs(F)))
     out = []
     for label, i in (("peak", k), ("end", F.size - 1)):
         if label == "end" and i == k:
             continue
-        step = nearest_written_step(folder, c, float(abs(F[i])) if label == "peak" else 0.0) \
-            if label == "peak" else _last_written(folder)
+        step = nearest_written_step(fields, c, float(abs(F[i]))) if label == "peak" \
+            else max(fields, default=None)
         if step is None:
             continue
         j = int(np.flatnonzero(c["step"].astype(int) == step)[0])
-        st = web_stress_state(folder, step, case)
+        st = web_stress_state(fields[step], step, case)
         out.append(f"web at the {label} (step {step}, {1e-6 * F[j]:.3f} MN): D > 0.5 in "
                    f"{st['damaged']:.1%} of the web ({st['tension']:.1%} tension cracks, "
                    f"{st['compressed']:.1%} compression-dominated), sig_3 1 % quantile "
                    f"{1e-6 * st['sig3_q01']:.2f} MPa, min {1e-6 * st['sig3_min']:.2f} MPa, "
                    f"sig_1 max {1e-6 * st['sig1_max']:.2f} MPa")
     return out
-
-
-def _last_written(folder: Path) -> int | None:
-    return max(written_steps(folder), default=None)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -438,18 +437,20 @@ def main(args: argparse.Namespace) -> int:
     if rows:
         plot_energy(rows, folder / "energy.png")
     lines = summary(c, rows)
+    fields = written_steps(folder)  # step -> file, read once
+    rebar = written_steps(folder, "rebar", "rebar_eps_p")
     for load in args.loads:
-        step = nearest_written_step(folder, c, 1e6 * load)
+        step = nearest_written_step(fields, c, 1e6 * load)
         if step is None:
             lines.append(f"{load} MN: no written fields (or fields.h5 unreadable)")
             continue
         i = int(np.flatnonzero(c["step"].astype(int) == step)[0])
         F = float(force_of(c)[i])
-        plot_crack(folder, step, F, case, folder / f"crack_{load:g}MN.png")
-        ep = plot_rebar(folder, step, F, folder / f"rebar_{load:g}MN.png")
+        plot_crack(fields[step], step, F, case, folder / f"crack_{load:g}MN.png")
+        ep = plot_rebar(rebar.get(step), step, F, folder / f"rebar_{load:g}MN.png")
         lines.append(f"{load} MN: step {step} at {1e-6 * F:.3f} MN"
                      + (f", max |rebar plastic strain| {ep:.3g}" if ep is not None else ""))
-    lines += peak_lines(folder, c, case)
+    lines += peak_lines(fields, c, case)
     (folder / "report.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
