@@ -22,8 +22,14 @@ import numba
 from qfwall.material import jitcache  # noqa: F401  (cache stamp over this package: first)
 
 SQRT2 = math.sqrt(2.0)
-#: LLVM fast-math flags that keep NaN/inf semantics (the kernel flags non-finite results)
-FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
+#: LLVM fast-math flags that keep NaN/inf semantics (the kernel flags non-finite results).
+#: Not "reassoc": with it the machine code numba runs right after compiling differs in the
+#: last bits from the same function loaded from its on-disk cache (2000 points x 39 steps:
+#: different SHA-1 of sigma/tangent/state between a fresh and a cached run; without it they
+#: are identical). The wall's Newton amplifies those bits: the Quick start on a fresh clone
+#: took 74 steps and 12 min 42 s, the same commit with a warm cache 56 steps and 8 min 40 s
+#: (session 5/6). Cost: 0.695 against 0.667 us per point (+4 % on the kernel).
+FASTMATH = {"nsz", "arcp", "contract", "afn"}
 INV_SQRT2 = 1.0 / SQRT2
 
 
