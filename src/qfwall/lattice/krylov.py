@@ -41,6 +41,20 @@ iteration). Tension seed 0, 5 + 5 runs alternated: 20.87 against 20.67 s CPU mea
 products ~1.1 s for 12 220 iterations; 4141 against 4106 predictor iterations, physics
 within 5e-5): not kept.
 
+Session 6 (tension seed 0; counters, and the SuperLU timers ``lu_solve`` + ``lu_factor``
+because the CPU time of one unchanged run varied 19.4-23.1 s beside the other jobs):
+11 259 GMRES preconditioner solves (0.68 ms) and 848 removed-beam column solves (3 columns
+in one call, 1.45 ms against 3 x 0.68 ms single calls) are the triangular solves; a
+removal's re-solve already starts from ``M^-1 ke u_e`` and returns after the residual check
+of that direction without a triangular solve (502 of 840). Measured and rejected:
+unpreconditioned directions (flexible GMRES: ``z = v``, ``A z`` = base product + Woodbury
+terms + contacts, no triangular solve) at iteration 1 (1-2, 1-3) with the budget of 8
+preconditioned iterations kept: 13 287 (13 286, 13 380) against 13 794 triangular solves but
+14 570 (17 505, 20 541) against 12 099 GMRES iterations at ~0.2 ms a product, triangular-solve
+timer 8.8 (9.1, 9.0) against 9.0-9.2 s; counted within the 8 they only refactorize earlier
+(132 / 147 factorizations). The base refactorized at a removal when the last GMRES needed
+>= 6 (4) iterations: 128 (168) factorizations, timers 11.90 -> 12.24 (13.25) s.
+
 Measured and rejected in session 4: recycling the last 8 preconditioned directions ``z``
 of the previous solves (kept with their lattice images ``K z``, so that their images under
 the current matrix need contact elements only, no triangular solve). First in the search

@@ -98,6 +98,17 @@ class PredictorCorrector:
         triangular solves, 11 / 8 unconverged: 0.25. gmres_rtol 1e-3 / 3e-4 (seed 0):
         3870 / 3798 iterations, 16140 / 16166 triangular solves, 100 / 126 factorizations:
         3e-3 kept.
+        Session 6 (seed 0; lu_solve + lu_factor timers, the CPU time being noisier):
+        a tighter floor near convergence, 1e-4 below a residual of 1e-3 (where the step
+        could end the equilibrium if the linear solve allowed it): 4001 against 4106
+        predictor iterations, 11 384 against 12 099 GMRES iterations, 125 against 110
+        factorizations, timers 11.19 against 11.28 s; seed 101 13.41 against 13.25 s;
+        with that floor relaxed back to gmres_rtol when GMRES reaches gmres_maxit (no
+        refactorization): 12 279 GMRES iterations. A tighter tolerance for the first solve
+        after a removal (3e-4 / 3e-5 / 3e-6): 4043 / 3946 / 3858 predictor iterations but
+        12 744 / 12 537 / 12 507 GMRES iterations and 123 / 135 / 149 factorizations: the
+        second iteration of a re-solve comes from the contacts, not from the linear
+        tolerance. All rejected.
         """
         t0 = time.perf_counter()
         idx = np.flatnonzero(free)
@@ -196,7 +207,12 @@ class PredictorCorrector:
         the previous increment's last tangent reused at the first iteration of an increment
         when the contact set is unchanged: seed 0 / 101 4287 / 4123 against 4106 / 3922
         predictor iterations, 14072 / 15311 against 13794 / 14726 triangular solves, CPU
-        within the noise (22.4 / 22.9 against 21.4 / 24.5 s): rejected."""
+        within the noise (22.4 / 22.9 against 21.4 / 24.5 s): rejected. Session 6: the
+        mean tangent only while the contact's status still changes (one-sided again after
+        1 / 2 / 6 iterations without change): seed 0 3937 / 3957 / - against 4106
+        predictor iterations, 0 against 1 unconverged; seed 101 896 unconverged equilibria
+        for all three against 9 (85 s CPU): a contact settled at the stick/slip limit
+        cycles again as soon as a one-sided tangent returns. Rejected."""
         X, verts, nv = self.L.centres, self.L.verts, self.L.nverts
         E, mu = self.mat.E_bar, self.mat.mu
         h = 1e-8 * self.L.l_p
