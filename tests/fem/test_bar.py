@@ -169,3 +169,39 @@ def test_energy_balance(run):
     # 1/2 R u (secant unloading to the origin; 1 % of the peak force remains)
     stored = 0.5 * R[-1] * u[-1]
     assert abs(w_D[-1] + stored - w_ext[-1]) <= 0.01 * w_ext[-1], (w_D[-1], stored, w_ext[-1])
+
+
+def test_step_back_after_a_dead_end(run, tmp_path):
+    """loading.max_step_backs: step 7 fails with every increment (forced), so the driver goes
+    back to the state of step 5 exactly, abandons step 6 (its row leaves curves.csv) and
+    redoes it with a quarter of its increment; the run goes on along the same curve."""
+    sets = FAST + ["output.fields=false", "loading.max_steps=14"]
+    ref = run(bar_case(sets))
+    d = build_driver(bar_case(sets + ["loading.max_step_backs=1"]), tmp_path)
+    starts = []
+
+    def hook(it):
+        if it == 0:
+            starts.append((len(d.rows), d.step_backs, d.p.state.state.copy()))
+        return len(d.rows) == 7 and d.step_backs == 0  # every attempt of step 7
+
+    d.newton.fail_hook = hook
+    d.run()
+    d.log.close()
+    assert d.step_backs == 1
+    steps = [r["step"] for r in d.rows]
+    assert 6 not in steps and steps[:6] == list(range(6)) and steps[6] == 7
+    assert np.all(np.diff(steps) > 0)
+    assert list(_curves(tmp_path / "curves.csv")["step"]) == steps
+    first6 = next(s for n, b, s in starts if n == 6 and b == 0)
+    redo = next(s for n, b, s in starts if n == 6 and b == 1)
+    np.testing.assert_array_equal(first6, redo)
+    assert "back to the state of step 5" in (tmp_path / "log.txt").read_text()
+    lam0 = np.array([r["load_factor"] for r in ref.rows])
+    R0 = np.array([r["reaction"] for r in ref.rows])
+    k = int(np.argmax(np.abs(R0)))
+    lam = np.array([r["load_factor"] for r in d.rows])
+    R = np.array([r["reaction"] for r in d.rows])
+    pre = lam <= lam0[k]
+    np.testing.assert_allclose(R[pre], np.interp(lam[pre], lam0[: k + 1], R0[: k + 1]),
+                               rtol=0, atol=2e-3 * abs(R0[k]))

@@ -234,3 +234,27 @@ def test_load_first_increments_are_capped():
     steps = np.diff(lam)
     assert lam[-1] == 1.0 and steps[0] == pytest.approx(0.05)
     assert steps.max() <= 0.08 + 1e-12 and steps[:-1].max() == pytest.approx(0.08)
+
+
+def test_secant_predictor_same_curve_fewer_iterations(plain_indirect):
+    """loading.predictor = secant starts each step from the extrapolation of the last two
+    committed states: the converged states lie on the plain indirect curve through the peak
+    and down the softening branch (only the iteration's start changed), with fewer Newton
+    iterations; in the elastic part the extrapolation is exact, one iteration per step."""
+    sets = ["loading.history=[0.0, 2e-4]", "loading.increment=1e-6",
+            "loading.max_increment=4e-6", "loading.stop_fraction=0.05"]
+    d = run_case(_force_bar(sets + ["loading.predictor=secant"]), None)
+    c0, l0 = _curve(plain_indirect)
+    c, lam = _curve(d)
+    k = int(np.argmax(l0))
+    assert d.predicted > 0.8 * len(d.rows)
+    assert lam.max() == pytest.approx(l0[k], rel=2e-3)
+    inside = c <= c0[-1]
+    ref = np.interp(c[inside], c0, l0)
+    np.testing.assert_allclose(lam[inside], ref, rtol=0, atol=5e-3 * l0[k])
+    its = [r["newton_iterations"] for r in d.rows]
+    its0 = [r["newton_iterations"] for r in plain_indirect.rows]
+    assert sum(its) < 0.8 * sum(its0)
+    elastic = [r["newton_iterations"] for r in d.rows[2:] if r["w_D_total"] == 0.0]
+    assert elastic and max(elastic) == 1
+

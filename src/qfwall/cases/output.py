@@ -57,6 +57,7 @@ class CurveWriter:
     def __init__(self, path: Path, columns: Sequence[str], rank: int = 0, append: bool = False):
         self.columns = list(columns)
         self.rank = rank
+        self.path = path
         self._f = None
         if rank == 0:
             new = not (append and path.exists())
@@ -75,6 +76,18 @@ class CurveWriter:
         cells = [row[c] for c in self.columns]
         self._w.writerow([f"{x:.12g}" if isinstance(x, float) else x for x in cells])
         self._f.flush()
+
+    def keep_steps(self, step: int) -> None:
+        """Drop the rows whose ``step`` column exceeds ``step`` (a step taken back)."""
+        if self._f is None:
+            return
+        self._f.close()
+        lines = self.path.read_text().splitlines(keepends=True)
+        keep = [lines[0]] + [ln for ln in lines[1:]
+                             if ln.strip() and int(float(ln.split(",")[0])) <= step]
+        self.path.write_text("".join(keep))
+        self._f = open(self.path, "a", newline="")
+        self._w = csv.writer(self._f)
 
     def close(self) -> None:
         if self._f:

@@ -155,6 +155,16 @@ SCHEMA = {
         "max_damage_increment": Key(0.2, "cut a converged step whose largest damage increment "
                                     "at a point exceeds this; 0 = no limit", float,
                                     check=in_range(0.0, 1.0)),
+        "predictor": Key("none", "start of a step's Newton iteration: none = the committed "
+                         "state; secant = its extrapolation u_n + beta (u_n - u_{n-1}) from the "
+                         "last two committed steps of the segment (beta = ratio of the "
+                         "controlled quantity's increments)", str, choices=("none", "secant")),
+        "predictor_max": Key(2.0, "predictor = secant: largest beta used (larger: no "
+                             "extrapolation)", float, check=positive),
+        "max_step_backs": Key(0, "when a step fails with the smallest increment, go back to "
+                              "the state before the last committed step and redo it with a "
+                              "quarter of its increment, at most this many times per run (0 = "
+                              "off: the run fails)", int, check=non_negative),
         "max_steps": Key(0, "stop after this many steps; 0 = no limit", int, check=non_negative),
         "stop_fraction": Key(0.0, "stop once past the peak when |reaction| < this x peak", float,
                              check=in_range(0.0, 1.0)),

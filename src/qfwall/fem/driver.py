@@ -33,10 +33,26 @@ of the monitor as above; past a limit point of the segment the monitor alone con
 Measured on the wall (h = 0.10, 1.55 MN): the monitor-controlled secant iteration stagnated
 where load-controlled steps converged in 1-4 iterations (crack snaps the monitor u9 - u10
 hardly sees), so the experiment's own control comes first.
+
+``max_step_backs = N``: when a step fails even with the smallest increment, the driver may go
+back to the state before the last committed step (kept in memory: fields, material and
+rebar states, stepping bookkeeping) and redo that step with a quarter of its increment, at
+most N times per run and once per committed step: a step accepted within the (loose)
+tolerance can be an equilibrium from which no continuation converges. The abandoned step's
+row is removed from ``curves.csv`` (step numbers skip it); its fields stay in the ParaView
+file.
+
+``predictor = "secant"``: a step's Newton iteration starts from the secant extrapolation of
+the last two committed states, ``u_n + beta (u_n - u_{n-1})`` with ``beta`` the ratio of the
+new to the last increment of the controlled quantity (the load factor under load control, the
+monitor under indirect control, where the starting load factor is extrapolated alike), instead
+of ``u_n``; not across a segment's vertex, and only for ``0 < beta <= predictor_max``. Only the
+iteration's start changes: the step is still integrated from the committed state.
 """
 
 from __future__ import annotations
 
+import copy
 import time
 from pathlib import Path
 
@@ -83,6 +99,18 @@ class Driver:
         self.s = 1.0  # sign of d(monitor)/d(lambda) on loading branches (load-level targets)
         self.rows: list[dict] = []
         self.cuts_total = 0
+        if loading.get("predictor", "none") not in ("none", "secant"):
+            raise ValueError(f"loading.predictor = {loading['predictor']!r}: valid are none, "
+                             "secant")
+        #: the committed state before the last one, for the predictor: (fields, lambda,
+        #: control value, segment) or None
+        self._prev: tuple | None = None
+        #: (lambda, control value) of the committed state
+        self._now: tuple[float, float] = (0.0, 0.0)
+        self.predicted = 0  # attempts started from an extrapolated state
+        #: the state before the last committed step (loading.max_step_backs), or None
+        self._back: dict | None = None
+        self.step_backs = 0
 
     # --- helpers ------------------------------------------------------------------------
     def _value(self, m: Monitor, arr: np.ndarray) -> float:
@@ -97,6 +125,28 @@ class Driver:
     def _restore(self, snap: list[np.ndarray]) -> None:
         for f, a in zip(self.p.system.fields, snap, strict=True):
             f.x.array[:] = a
+
+    def _step(self, lam: float, control: Control | None, seg: int | None = None):
+        """``newton.step`` from the committed state, or from its secant extrapolation
+        (``loading.predictor``); the fields must hold the committed state."""
+        prev = self._prev
+        if prev is not None and self.lc.get("predictor", "none") == "secant" \
+                and (seg is None or prev[3] == seg):
+            lam_n, c_n = self._now
+            fields_p, lam_p, c_p, _ = prev
+            if control is None:
+                num, den = lam - lam_n, lam_n - lam_p
+            else:
+                num, den = control.target - c_n, c_n - c_p
+            beta = num / den if den != 0.0 else 0.0
+            if 0.0 < beta <= self.lc.get("predictor_max", 2.0):
+                for f, a_p in zip(self.p.system.fields, fields_p, strict=True):
+                    x = f.x.array
+                    x += beta * (x - a_p)
+                if control is not None:
+                    lam = lam_n + beta * (lam_n - lam_p)
+                self.predicted += 1
+        return self.newton.step(lam, control)
 
     def _timers(self) -> dict[str, float]:
         t = dict(self.p.state.timers)
@@ -190,6 +240,11 @@ class Driver:
                     sg = self._segment(lam, seg)
                 cuts = 0
                 snap = self._snapshot()
+                before = {"step": step, "seg": seg, "lam": lam, "cval": cval, "inc": inc,
+                          "peak": peak, "past_peak": past_peak, "s": self.s,
+                          "sg": copy.deepcopy(sg), "prev": self._prev, "now": self._now,
+                          "nrows": len(self.rows)}
+                stepped_back = False
                 while True:
                     if self.load_targets:
                         res, target, last, inc = self._load_target_attempt(
@@ -200,10 +255,10 @@ class Driver:
                         if last:
                             target = end
                         if self.control is None:
-                            res = self.newton.step(target, None)
+                            res = self._step(target, None, seg)
                         else:
                             self.control.target = target
-                            res = self.newton.step(lam, self.control)
+                            res = self._step(lam, self.control, seg)
                     if res.converged:
                         dD = self._damage_increment()
                         if dD <= lc["max_damage_increment"] or not lc["max_damage_increment"] \
@@ -220,13 +275,30 @@ class Driver:
                              f"cut {cuts}: increment {inc:.4g} -> {inc / 2:.4g}")
                     inc /= 2.0
                     if cuts > lc["max_cuts"] or inc < lc["min_increment"]:
+                        if self._back is not None and \
+                                self.step_backs < lc.get("max_step_backs", 0):
+                            stepped_back = True
+                            break
                         raise RunFailed(f"step {step + 1} failed after {cuts} cuts "
                                         f"(increment {inc:.3g} < min {lc['min_increment']:.3g} "
                                         f"or cuts > {lc['max_cuts']})")
+                if stepped_back:
+                    b = self._step_back(step + 1, curves)
+                    step, seg, lam, cval, inc, peak, past_peak, sg = (
+                        b["step"], b["seg"], b["lam"], b["cval"], b["inc"], b["peak"],
+                        b["past_peak"], b["sg"])
+                    continue
+                if lc.get("max_step_backs", 0):
+                    before["fields"] = snap
+                    before["state"] = self.p.state.state.copy()
+                    before["couplings"] = [c.checkpoint() for c in self.couplings]
+                    self._back = before
                 self._commit()
                 step += 1
+                self._prev = (snap, lam, cval, seg)
                 lam_prev, c_prev = lam, cval
                 lam, cval = res.lam, target
+                self._now = (lam, cval)
                 if last:
                     seg += 1
                 row = self._row(step, lam, cval, res.iterations, cuts)
@@ -266,6 +338,32 @@ class Driver:
             self.timers = {**t, "total": total}
         return self.rows
 
+    def _step_back(self, failed: int, curves: CurveWriter | None) -> dict:
+        """Go back to the state before the last committed step (``loading.max_step_backs``);
+        the bookkeeping to resume with, the step number set past the failed one."""
+        b, self._back = self._back, None
+        self.step_backs += 1
+        q = self.p.state
+        q.state[:] = b["state"]
+        q.trial[:] = b["state"]
+        for c, data in zip(self.couplings, b["couplings"], strict=True):
+            c.restore(data)
+        self._restore(b["fields"])
+        self.s, self._prev, self._now = b["s"], b["prev"], b["now"]
+        abandoned = failed - 1
+        del self.rows[b["nrows"]:]
+        if curves is not None:
+            curves.keep_steps(b["step"])
+        sg = b["sg"]
+        if sg is not None and sg.get("dlam_load") is not None:
+            sg["dlam_load"] /= 4.0
+        self.log(f"step {failed} failed with the smallest increment: back to the state of step "
+                 f"{b['step']} (lambda {b['lam']:.6g}); step {abandoned} abandoned (its row "
+                 f"removed from curves.csv, its fields stay in the ParaView file), redone with "
+                 f"increment {b['inc']:.4g} -> {b['inc'] / 4:.4g} (step back {self.step_backs} "
+                 f"of {self.lc['max_step_backs']})")
+        return {**b, "step": abandoned, "inc": b["inc"] / 4.0, "sg": sg}
+
     # --- load-level targets ------------------------------------------------------------
     def _segment(self, lam: float, seg: int) -> dict:
         """Bookkeeping of one segment: start and extreme of lambda, last slope, flags."""
@@ -276,7 +374,7 @@ class Driver:
                              direction: float, inc: float, snap) -> tuple:
         """One attempt of a step toward the load level ``end``: ``(result, monitor value,
         last, increment)`` (see the module docstring)."""
-        newton, ctrl = self.newton, self.control
+        ctrl = self.control
         mdir = direction * self.s
         slope = sg["slope"]
         pred = lam + slope * mdir * inc if slope is not None else None
@@ -286,7 +384,7 @@ class Driver:
                 first[1], inc
         if pred is None or (pred - end) * direction < 0:
             ctrl.target = cval + mdir * inc
-            res = newton.step(lam, ctrl)
+            res = self._step(lam, ctrl, sg["seg"])
             if not res.converged:
                 return res, ctrl.target, False, inc
             moved = (res.lam - lam) * direction
@@ -308,7 +406,7 @@ class Driver:
         # the step would reach or cross the vertex: land on it under load control (after a
         # failed landing in this segment, only once within 2 % of the segment's range)
         if not sg["land_failed"] or abs(end - lam) <= 0.02 * abs(end - sg["lam0"]):
-            res = newton.step(end, None)
+            res = self._step(end, None, sg["seg"])
             if res.converged:
                 return res, self._value(self.p.monitors[self.lc["monitor"]], self._u()), True, inc
             self._revert(snap)
@@ -316,7 +414,7 @@ class Driver:
             self.log(f"load-level targets: landing on {end:g} under load control failed "
                      f"({res.reason}); monitor increment {inc:.4g} -> {new_inc:.4g}")
         ctrl.target = cval + mdir * new_inc
-        res = newton.step(lam, ctrl)
+        res = self._step(lam, ctrl, sg["seg"])
         if res.converged and (res.lam - end) * direction >= 0:  # crossed again
             res.converged, res.reason = False, "crossed the load level again"
         return res, ctrl.target, False, new_inc
@@ -342,7 +440,7 @@ class Driver:
         last = (target - end) * direction >= -1e-12 * max(abs(end), dl)
         if last:
             target = end
-        res = self.newton.step(target, None)
+        res = self._step(target, None, sg["seg"])
         cap = lc["max_damage_increment"]
         if res.converged and cap and self._damage_increment() > cap:
             res.converged = False  # e.g. snapped through the peak to a broken state
