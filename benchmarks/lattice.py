@@ -7,6 +7,19 @@
    at l_p = 2 mm) to eps = 3e-3 (goal <= 20 s);
 2. a campaign of N realizations on ``--workers`` processes, timed, and the time of the
    thesis' 200 realizations extrapolated linearly from it (goal <= 1 h on 2 cores).
+
+The load increment stays 2e-6 (session 6). With contacts (from eps ~ 6e-6 on) a beam breaks
+at the end of the increment where P > 1, so the increment moves the figures a little
+(E and nu come from the first, event-driven step and do not move). Seeds 0 / 100 / 101,
+relative change against 2e-6:
+  3e-6: peak 0 / +0.53 / -0.73 %, E_E0 -0.44 / +0.54 / +0.58 %, E_F0 +0.47 / +0.71 / +0.91 %,
+        broken beams unchanged, unconverged equilibria 0 / 4 / 5 (2e-6: 1 / 4 / 9);
+  4e-6: peak -0.67 / -0.42 / -0.59 %, E_E0 +0.06 / 0.00 / 0.00 %, E_F0 +1.24 / +0.73 / +1.46 %,
+        broken 886 / 768 / 963 (888 / 768 / 963), unconverged 0 / 4 / 451 (seed 101 then
+        fails after the separation: ~50 s CPU).
+Far below the seed-to-seed scatter (sample CV of these seeds: peak 6.7 %, E_E0 18 %, E_F0 11 %),
+but above the 0.5 % asked of peak and E_E0 before the default may change, and 3e-6 saved
+7-10 % of the triangular solves only (the ~880 re-solves after removals do not depend on it).
 """
 
 from __future__ import annotations
@@ -29,7 +42,9 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--lp", type=float, default=0.002)
     ap.add_argument("--eps", type=float, default=3e-3)
-    ap.add_argument("--increment", type=float, default=2e-6)
+    ap.add_argument("--increment", type=float, default=2e-6,
+                    help="strain increment (2e-6; 3e-6 moves peak and E_E0 by up to 0.7 %%, "
+                         "E_F0 by up to 0.9 %%: see the module docstring)")
     ap.add_argument("--campaign", type=int, default=4)
     ap.add_argument("--campaign-lp", type=float, default=0.002)
     ap.add_argument("--workers", type=int, default=2)
