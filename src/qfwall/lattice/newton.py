@@ -256,6 +256,10 @@ class PredictorCorrector:
         rejected. The equilibria left unconverged are mostly after the specimen separated:
         the full step proposed after the relaxation recovers creates ~10 new contacts at
         once (the linearisation does not see them) and the residual jumps x50.
+        Session 6, 2500-particle tension: relax_recover 2 / 1 gave seed 0 4009 / 4004
+        against 4106 predictor iterations (0 against 1 unconverged), but seed 101 898 / 897
+        unconverged equilibria against 9 (every increment after the separation; the same
+        collapse as with the one-sided tangents of :meth:`_jacobian`): rejected.
         """
         free = self.free()
         self._last_status = None
