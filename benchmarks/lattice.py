@@ -17,7 +17,8 @@ relative change against 2e-6:
   4e-6: peak -0.67 / -0.42 / -0.59 %, E_E0 +0.06 / 0.00 / 0.00 %, E_F0 +1.24 / +0.73 / +1.46 %,
         broken 886 / 768 / 963 (888 / 768 / 963), unconverged 0 / 4 / 451 (seed 101 then
         fails after the separation: ~50 s CPU).
-Far below the seed-to-seed scatter (sample CV of these seeds: peak 6.7 %, E_E0 18 %, E_F0 11 %),
+Far below the seed-to-seed scatter (CV of the campaign of seeds 100-103: peak 7.8 %, E_E0
+23 %, E_F0 14 %, E 0.3 %, nu 3.4 %; of seeds 0 / 100 / 101: peak 6.7 %, E_E0 18 %, E_F0 11 %),
 but above the 0.5 % asked of peak and E_E0 before the default may change, and 3e-6 saved
 7-10 % of the triangular solves only (the ~880 re-solves after removals do not depend on it).
 """
