@@ -54,7 +54,12 @@ def main() -> None:
     ap.add_argument("--elastic-seeds", type=int, default=0,
                     help="also print E, nu of the intact lattice averaged over this many seeds")
     a = ap.parse_args()
-    run_test(tension(0.02, 1e-4, 1e-5), 0)  # compile the Numba kernels (cached)
+    # compile (or load from the cache) every Numba kernel before timing: 400 particles with
+    # contacts and anti-cycling tangents. The former warm-up (25 particles, eps = 1e-4) had no
+    # contact: with a cold cache (fresh clone, CI, any edit of a kernel's module) the timed
+    # run compiled contact_forces, contact_jacobians (2 signatures), _flip_counts, _arnoldi
+    # and element_matvec_free, 3.1 s (measured, NUMBA_CACHE_DIR empty).
+    run_test(tension(0.005, 3e-4, 2e-6), 0)
     if a.elastic_seeds:
         # the test's glued platens (k_p = 1) along y and x; sliding platens (k_p = 0: uniform
         # stress, the material's nu); less random centres (a = 0.5, 0: regular grid)
