@@ -368,7 +368,10 @@ def summary(c: dict[str, np.ndarray], rows: list[dict]) -> list[str]:
     F = force_of(c)
     its = c["newton_iterations"][1:]
     mean, mx = (its.mean(), int(its.max())) if its.size else (0.0, 0)
-    lines = [f"steps {int(c['step'][-1])}, cuts {int(c['cuts'].sum())}, Newton iterations per "
+    # rows, not the last step number: a step taken back (loading.max_step_backs) is skipped
+    gaps = int(c["step"][-1]) + 1 - c["step"].size
+    lines = [f"steps {c['step'].size - 1}" + (f" ({gaps} abandoned and redone)" if gaps else "")
+             + f", cuts {int(c['cuts'].sum())} in committed steps, Newton iterations per "
              f"step mean {mean:.2f} max {mx}",
              f"peak force {1e-6 * F.max():.4f} MN, min force {1e-6 * F.min():.4f} MN, "
              f"u9-u10 at peak {1e3 * c['u9_u10'][int(np.argmax(F))]:.4f} mm"]
