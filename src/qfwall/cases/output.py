@@ -51,6 +51,16 @@ def prepare_out(out: str | Path, resolved: Mapping, rank: int = 0) -> Path:
     return out
 
 
+def truncate_curves(path: Path, step: int) -> None:
+    """Keep the header and the rows of ``curves.csv`` with ``step <= step`` (a restart
+    appends after them; a step taken back is dropped)."""
+    if not path.is_file():
+        return
+    lines = path.read_text().splitlines(keepends=True)
+    keep = [lines[0]] + [ln for ln in lines[1:] if ln.strip() and int(ln.split(",")[0]) <= step]
+    path.write_text("".join(keep))
+
+
 class CurveWriter:
     """``curves.csv`` written row by row (flushed), so an interrupted run keeps its steps."""
 
@@ -82,10 +92,7 @@ class CurveWriter:
         if self._f is None:
             return
         self._f.close()
-        lines = self.path.read_text().splitlines(keepends=True)
-        keep = [lines[0]] + [ln for ln in lines[1:]
-                             if ln.strip() and int(float(ln.split(",")[0])) <= step]
-        self.path.write_text("".join(keep))
+        truncate_curves(self.path, step)
         self._f = open(self.path, "a", newline="")
         self._w = csv.writer(self._f)
 

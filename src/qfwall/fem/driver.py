@@ -59,7 +59,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from qfwall.cases.output import CurveWriter, RunLog
+from qfwall.cases.output import CurveWriter, RunLog, truncate_curves
 from qfwall.fem.newton import Control, Newton
 from qfwall.fem.output import FieldWriter, load_checkpoint, save_checkpoint
 from qfwall.fem.problem import Monitor, Problem
@@ -191,7 +191,7 @@ class Driver:
             self.log(f"restart from checkpoint at step {step} (load factor {lam:.6g})")
             append = True
             if rank == 0:
-                _truncate_curves(out / "curves.csv", step)
+                truncate_curves(out / "curves.csv", step)
         curves = CurveWriter(out / "curves.csv", self.columns(), rank, append=append) \
             if out is not None else None
         writer = None
@@ -240,10 +240,11 @@ class Driver:
                     sg = self._segment(lam, seg)
                 cuts = 0
                 snap = self._snapshot()
-                before = {"step": step, "seg": seg, "lam": lam, "cval": cval, "inc": inc,
-                          "peak": peak, "past_peak": past_peak, "s": self.s,
-                          "sg": copy.deepcopy(sg), "prev": self._prev, "now": self._now,
-                          "nrows": len(self.rows)}
+                before = None if not lc.get("max_step_backs", 0) else {
+                    "step": step, "seg": seg, "lam": lam, "cval": cval, "inc": inc,
+                    "peak": peak, "past_peak": past_peak, "s": self.s,
+                    "sg": copy.deepcopy(sg), "prev": self._prev, "now": self._now,
+                    "nrows": len(self.rows)}
                 stepped_back = False
                 while True:
                     if self.load_targets:
@@ -288,7 +289,7 @@ class Driver:
                         b["step"], b["seg"], b["lam"], b["cval"], b["inc"], b["peak"],
                         b["past_peak"], b["sg"])
                     continue
-                if lc.get("max_step_backs", 0):
+                if before is not None:
                     before["fields"] = snap
                     before["state"] = self.p.state.state.copy()
                     before["couplings"] = [c.checkpoint() for c in self.couplings]
@@ -499,12 +500,3 @@ class Driver:
         for c in self.couplings:
             c.revert()
         self._restore(snap)
-
-
-def _truncate_curves(path: Path, step: int) -> None:
-    """Keep the header and the rows with ``step <= step`` (restart appends after them)."""
-    if not path.is_file():
-        return
-    lines = path.read_text().splitlines(keepends=True)
-    keep = [lines[0]] + [ln for ln in lines[1:] if ln.strip() and int(ln.split(",")[0]) <= step]
-    path.write_text("".join(keep))
