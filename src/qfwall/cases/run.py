@@ -245,6 +245,14 @@ SCHEMA = {
                                 check=non_negative),
         "png": Key(True, "write curve.png (load-displacement)", bool),
         "curve_x": Key("", "monitor on the x axis of curve.png; '' = control", str),
+        "residuals": Key(False, "write residuals.jsonl: one line per Newton attempt (step "
+                         "number, load or monitor control, target, "
+                         "newton_converged or the reason, the residual norm of every "
+                         "iteration, secant_from = iteration of the switch to the secant "
+                         "matrix); the driver may still reject a converged attempt (e.g. "
+                         "loading.max_damage_increment); the last attempt of a step is the "
+                         "committed one. To tune the solver",
+                         bool),
     },
 }
 

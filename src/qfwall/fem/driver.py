@@ -53,6 +53,7 @@ iteration's start changes: the step is still integrated from the committed state
 from __future__ import annotations
 
 import copy
+import json
 import time
 from pathlib import Path
 
@@ -111,6 +112,11 @@ class Driver:
         #: the state before the last committed step (loading.max_step_backs), or None
         self._back: dict | None = None
         self.step_backs = 0
+        #: output.residuals: residuals.jsonl (rank 0), one line per Newton attempt
+        self._res_file = None
+        self._step_no = 0
+        if output.get("residuals") and out is not None and self.comm.rank == 0:
+            self._res_file = open(Path(out) / "residuals.jsonl", "a")  # noqa: SIM115
 
     # --- helpers ------------------------------------------------------------------------
     def _value(self, m: Monitor, arr: np.ndarray) -> float:
@@ -146,7 +152,15 @@ class Driver:
                 if control is not None:
                     lam = lam_n + beta * (lam_n - lam_p)
                 self.predicted += 1
-        return self.newton.step(lam, control)
+        res = self.newton.step(lam, control)
+        if self._res_file is not None:
+            self._res_file.write(json.dumps({
+                "step": self._step_no, "control": "load" if control is None else "monitor",
+                "target": lam if control is None else control.target,
+                "newton_converged": res.converged, "reason": res.reason, "lam": res.lam,
+                "secant_from": self.newton.switched_at, "residuals": res.residuals}) + "\n")
+            self._res_file.flush()
+        return res
 
     def _timers(self) -> dict[str, float]:
         t = dict(self.p.state.timers)
@@ -218,7 +232,7 @@ class Driver:
 
         try:
             if not restart:
-                res = self.newton.step(0.0, None)
+                res = self._step(0.0, None)  # (no predictor: nothing committed)
                 if not res.converged:
                     raise RunFailed(f"initial (prestress) step failed: {res.reason}")
                 self._commit()
@@ -239,6 +253,7 @@ class Driver:
                 if self.load_targets and sg["seg"] != seg:
                     sg = self._segment(lam, seg)
                 cuts = 0
+                self._step_no = step + 1  # (residuals.jsonl)
                 snap = self._snapshot()
                 before = None if not lc.get("max_step_backs", 0) else {
                     "step": step, "seg": seg, "lam": lam, "cval": cval, "inc": inc,
@@ -330,6 +345,8 @@ class Driver:
                 curves.close()
             if writer is not None:
                 writer.close()
+            if self._res_file is not None:
+                self._res_file.close()
             # also when the run fails: the time per phase of what was done
             t = self._timers()
             total = time.perf_counter() - t_run

@@ -150,6 +150,8 @@ class Newton:
         max_it = opt.secant_max_iterations if secant else opt.max_iterations
         stalls = 0
         self.switched = False
+        #: iteration of the switch to the secant matrix in the last step (None: no switch)
+        self.switched_at: int | None = None
         # the step's start, for a runaway consistent phase (auto only: no copy otherwise)
         start = [f.x.array.copy() for f in s.fields] if opt.tangent == "auto" else None
         lam_start = lam
@@ -202,6 +204,7 @@ class Newton:
                 lam = lam_start
                 solves = 0  # the start is the last equilibrium: not a solution of this step
                 secant, self.switched = True, True
+                self.switched_at = it
                 max_it = max(max_it, it + opt.secant_max_iterations)
                 stalls, best = 0, (np.inf, it)
                 continue
@@ -231,6 +234,7 @@ class Newton:
                                       f"stagnation (rate {rate:.3f} over {w} iterations)")
             if opt.tangent == "auto" and not secant and stalls >= opt.auto_switch:
                 secant, self.switched = True, True
+                self.switched_at = it
                 max_it = max(max_it, it + opt.secant_max_iterations)
                 s.q.tangent = "secant"
                 if self._update_state():  # same iterate, secant matrix
