@@ -67,11 +67,13 @@ iterations, 258 against 151 factorizations.
 
 from __future__ import annotations
 
+import time
+
 import numba
 import numpy as np
 import scipy.sparse as sp
 
-from qfwall.lattice.linsolve import LowRankSolver
+from qfwall.lattice.linsolve import LowRankSolver, woodbury
 
 
 @numba.njit(cache=True)
@@ -114,7 +116,34 @@ def _arnoldi(V, H, k, w, cs, sn, g, dep_tol) -> int:
     return 1 if hn > 0.0 else 2
 
 
-def gmres(psolve, delta, b: np.ndarray, rtol: float, maxit: int, first=None, work=None):
+@numba.njit(cache=True)
+def _contact_step(y, k, V, Z, H, cs, sn, g, rows, vals, c, Zm, lu, piv, cpos, cke, bpos,
+                  bke) -> int:
+    """One GMRES iteration of :class:`ContactSolver` after the triangular solve
+    ``y = K0^-1 v_k``: ``z_k`` = its Woodbury correction (:func:`woodbury`),
+    ``w = v_k + (K_c - K_c(base)) z_k`` (:func:`element_matvec_free`) and the Arnoldi
+    step; returns the status of :func:`_arnoldi`. One Numba call instead of ~10 NumPy /
+    SciPy calls per iteration (same operations in the same order: bitwise unchanged)."""
+    zk = Z[k]
+    woodbury(y, rows, vals, c, Zm, lu, piv, zk)
+    w = np.zeros(len(zk))
+    element_matvec_free(cpos, cke, zk, w, 1.0)
+    element_matvec_free(bpos, bke, zk, w, -1.0)
+    vk = V[k]
+    for i in range(len(w)):
+        w[i] = vk[i] + w[i]
+    return _arnoldi(V, H, k, w, cs, sn, g, 0.0)
+
+
+@numba.njit(cache=True)
+def _combine(H, g, n, Zt):
+    """GMRES solution ``Z^T y`` with ``H[:n, :n] y = g[:n]`` (upper triangular)."""
+    y = np.linalg.solve(H[:n, :n], g[:n])
+    return np.dot(Zt, y)
+
+
+def gmres(psolve, delta, b: np.ndarray, rtol: float, maxit: int, first=None, work=None,
+          step=None):
     """Right-preconditioned GMRES without restart for ``A x = b``, ``A = M + D``.
 
     ``psolve(v) = M^-1 v``; ``delta(z) = D z`` (cheap when A and M differ in a few
@@ -144,15 +173,15 @@ def gmres(psolve, delta, b: np.ndarray, rtol: float, maxit: int, first=None, wor
     for k in range(maxit):
         if k == 0 and first is not None:
             Z[0] = first[0]
-            w = first[1] + delta(Z[0])
+            status = _arnoldi(V, H, k, first[1] + delta(Z[0]), cs, sn, g, 0.0)
+        elif step is not None:
+            status = step(k, V, Z, H, cs, sn, g)
         else:
             Z[k] = psolve(V[k])
-            w = V[k] + delta(Z[k])
-        status = _arnoldi(V, H, k, w, cs, sn, g, 0.0)
+            status = _arnoldi(V, H, k, V[k] + delta(Z[k]), cs, sn, g, 0.0)
         if abs(g[k + 1]) <= rtol * beta or status == 2:
             # H[:k+1, :k+1] is upper triangular (the Givens rotations zero H[j+1, j])
-            y = np.linalg.solve(H[: k + 1, : k + 1], g[: k + 1])
-            return Z[: k + 1].T @ y, k + 1
+            return _combine(H, g, k + 1, Z[: k + 1].T), k + 1
     return None, maxit
 
 
@@ -242,6 +271,15 @@ class ContactSolver:
                 element_matvec_free(bpos, bke, z, out, -1.0)
                 return out
 
+            base, wb = self.base, self.base.woodbury_args()
+
+            def step(k, V, Z, H, cs, sn, g, cpos=cpos, bpos=bpos, bke=bke, base=base, wb=wb):
+                t0 = time.perf_counter()
+                y = base.lu.solve(V[k])
+                base.t_lu_solve += time.perf_counter() - t0
+                base.n_lu_solve += 1
+                return _contact_step(y, k, V, Z, H, cs, sn, g, *wb, cpos, cke, bpos, bke)
+
             first = None
             if attempt == 0 and self._hint is not None and self.base.last is self._hint:
                 beta = float(np.linalg.norm(r_free))
@@ -250,7 +288,8 @@ class ContactSolver:
                     first = (self.base.solve_span(sl, alpha) / beta,
                              self.base.span_vector(sl, alpha) / beta)
             self._hint = None
-            x, it = gmres(self.base.solve, delta, r_free, rtol, self.maxit, first, self._work)
+            x, it = gmres(self.base.solve, delta, r_free, rtol, self.maxit, first, self._work,
+                          step)
             self.n_iter += it
             if x is not None:
                 return x

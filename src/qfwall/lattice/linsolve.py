@@ -30,10 +30,58 @@ from __future__ import annotations
 
 import time
 
+import llvmlite.binding as ll
+import numba
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from numba import types
+from numba.extending import get_cython_function_address
+
+# LAPACK dgetrs (the solve of scipy.linalg.lu_solve, same library) callable from Numba: an
+# external symbol resolved by name at link time, so the kernels calling it stay cacheable
+# (a ctypes function pointer is a "dynamic global" that disables Numba's cache)
+ll.add_symbol("qfwall_dgetrs", get_cython_function_address("scipy.linalg.cython_lapack",
+                                                           "dgetrs"))
+_P32, _PD = types.CPointer(types.int32), types.CPointer(types.float64)
+_dgetrs = types.ExternalFunction(
+    "qfwall_dgetrs",
+    types.void(types.CPointer(types.int8), _P32, _P32, _PD, _P32, _P32, _PD, _P32, _P32))
+
+
+@numba.njit(cache=True)
+def woodbury(y, rows, vals, c, Zm, lu, piv, out) -> None:
+    """``out = y - Z (I + C U^T Z)^{-1} C U^T y`` (Woodbury, see :class:`LowRankSolver`):
+    ``U`` by its rows (m, 6) and values (m, 6), ``Z = Zm`` (n, m), the capacitance matrix
+    by its LU (``lu`` column-major, ``piv`` 1-based int32: LAPACK's). One call instead of
+    five NumPy / SciPy ones per GMRES iteration. Bitwise the former NumPy expression:
+    ``U^T y`` summed in the two-lane order of NumPy's ``einsum`` (SSE baseline), the
+    capacitance solve by the same ``dgetrs``, ``Z w`` by the same BLAS ``dgemv``."""
+    m = len(c)
+    if m == 0:
+        out[:] = y
+        return
+    w = np.empty(m)
+    for a in range(m):
+        s0 = 0.0
+        s1 = 0.0
+        for b in range(0, 6, 2):
+            s0 += vals[a, b] * y[rows[a, b]]
+            s1 += vals[a, b + 1] * y[rows[a, b + 1]]
+        w[a] = c[a] * (0.0 + (s0 + s1))
+    iv = np.empty(5, np.int32)  # n, nrhs, lda, ldb, info
+    iv[0] = m
+    iv[1] = 1
+    iv[2] = m
+    iv[3] = m
+    trans = np.empty(1, np.int8)
+    trans[0] = 78  # "N"
+    _dgetrs(trans.ctypes, iv[0:1].ctypes, iv[1:2].ctypes, lu.ctypes, iv[2:3].ctypes, piv.ctypes,
+            w.ctypes, iv[3:4].ctypes, iv[4:5].ctypes)
+    t = np.dot(Zm, w)
+    for i in range(len(y)):
+        out[i] = y[i] - t[i]
 
 
 def _lowrank(ke: np.ndarray, sign: float):
@@ -81,6 +129,7 @@ class LowRankSolver:
         self.Z = np.empty((len(free_idx), self.max_rank), order="F")
         self.c = np.zeros(self.max_rank)
         self._cap = None  # LU of the capacitance matrix for the current m
+        self._wb = None  # arguments of woodbury() for the current m
         self.last = None
         self.n_factor += 1
         self.t_factor += time.perf_counter() - t0
@@ -128,7 +177,7 @@ class LowRankSolver:
         self.t_lu_solve += time.perf_counter() - t0
         self.n_lu_solve += k
         self.m += k
-        self._cap = None
+        self._cap = self._wb = None
         return True
 
     def _capacitance(self):
@@ -140,6 +189,19 @@ class LowRankSolver:
             UtZ = np.einsum("ak,akm->am", vals, Z[rows])
             self._cap = sla.lu_factor(np.eye(m) + c[:, None] * UtZ, check_finite=False)
         return self._cap
+
+    def woodbury_args(self) -> tuple:
+        """``(rows, vals, c, Z, lu, piv)`` of :func:`woodbury` for the current removals."""
+        if self._wb is None:
+            m = self.m
+            if m == 0:
+                self._wb = (np.zeros((0, 6), np.int64), np.zeros((0, 6)), np.zeros(0),
+                            self.Z[:, :0], np.zeros((0, 0), order="F"), np.zeros(0, np.int32))
+            else:
+                lu, piv = self._capacitance()
+                self._wb = (self.U_rows[:m], self.U_vals[:m], self.c[:m], self.Z[:, :m],
+                            np.asfortranarray(lu), (piv + 1).astype(np.int32))
+        return self._wb
 
     def solve(self, r_free: np.ndarray) -> np.ndarray:
         """``K^{-1} r`` on the free dofs; ``r_free`` (nf,) or (nf, k)."""
@@ -164,6 +226,10 @@ class LowRankSolver:
         m = self.m
         if m == 0:
             return y
+        if y.ndim == 1:
+            out = np.empty_like(y)
+            woodbury(y, *self.woodbury_args(), out)
+            return out
         rows, vals, c = self.U_rows[:m], self.U_vals[:m], self.c[:m]
         Uty = np.einsum("ak,ak...->a...", vals, y[rows])
         w = sla.lu_solve(self._capacitance(), c.reshape((m,) + (1,) * (y.ndim - 1)) * Uty,
