@@ -70,7 +70,7 @@ def _max_move(u, u_ref, radius, active) -> float:
 
 @numba.njit(cache=True)
 def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, beam, active, bonded, gap, u_gap,
-                        area_tol):
+                        area_tol, D):
     """:func:`qfwall.lattice.geometry.narrow_phase` over the candidates that may touch
     (both particles ``active``, ``beam`` index -1 or not ``bonded``), skipping the pairs that
     provably stay apart.
@@ -81,7 +81,8 @@ def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, beam, active, bonde
     ``|dt_i - dt_j| + |dth_i| R_i + |dth_j| R_j`` (R: bounding radius); while that is
     below ``gap[q]`` the pair is not clipped (same result, measured: ~2000 candidate pairs
     against ~160 contacts per call on the 2500-particle tension test). Updates ``gap`` and
-    ``u_gap`` in place; returns (candidate index, S_r, L_c, n, C) of the overlapping pairs.
+    ``u_gap`` in place; returns (i, j, S_r - area_tol, L_c, n, C, l_c) of the overlapping
+    pairs, ``1/l_c = (1/D_i + 1/D_j)/2`` (eq. 2.3; D: particle diameters).
     """
     keep, S, Lc, nrm, C, P, Q, R = _pair_buffers(len(pi))
     k = 0
@@ -110,7 +111,13 @@ def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, beam, active, bonde
         gap[q] = 0.0
         _keep_pair(k, q, a, L, nx_, ny_, cx, cy, keep, S, Lc, nrm, C)
         k += 1
-    return keep[:k], S[:k], Lc[:k], nrm[:k], C[:k]
+    keep = keep[:k]
+    ci = pi[keep]
+    cj = pj[keep]
+    lc = np.empty(k)
+    for q in range(k):
+        lc[q] = 2.0 / (1.0 / D[ci[q]] + 1.0 / D[cj[q]])
+    return ci, cj, S[:k] - area_tol, Lc[:k], nrm[:k], C[:k], lc
 
 
 class ContactDetector:
@@ -167,13 +174,10 @@ class ContactDetector:
         """Contacts at ``u`` (n, 3); ``bonded`` (nb,) bool: beams that exclude contact."""
         if not self._valid(u, active):
             self._build(u, active)
-        keep, S, Lc, nrm, C = narrow_phase_cached(
-            self.X, u, self.verts, self.nverts, self.radius, self.pi, self.pj, self.beam,
-            active, bonded, self.gap, self.u_gap, self.area_tol)
-        ci, cj = self.pi[keep], self.pj[keep]
-        lc = 2.0 / (1.0 / self.D[ci] + 1.0 / self.D[cj])
         # effective area S_r - S_tol: the normal force E S / l_c then starts from 0 at the
         # detection threshold instead of jumping by E S_tol / l_c (that jump made touching
         # faces of broken beams flip in and out of contact between iterations: equilibria
         # stuck at a residual of ~1e-5 N, measured); S_tol = 1e-10 l_p^2 is negligible
-        return ContactSet(ci, cj, S - self.area_tol, Lc, nrm, C, lc)
+        return ContactSet(*narrow_phase_cached(
+            self.X, u, self.verts, self.nverts, self.radius, self.pi, self.pj, self.beam,
+            active, bonded, self.gap, self.u_gap, self.area_tol, self.D))

@@ -65,10 +65,41 @@ def _flip_counts(keys, st, keys0, st0, nflip0):
     return nflip
 
 
-def _status(Ft: np.ndarray, dus: np.ndarray, dus0: np.ndarray) -> np.ndarray:
-    """Stick (0) / slip (1: F_t > 0, 2: F_t < 0) of each contact from its return mapping
-    (a slipping contact has updated its slip)."""
-    return np.where(dus != dus0, np.where(Ft > 0, 1, 2), 0).astype(np.int64)
+@numba.njit(cache=True)
+def _contact_state(X, u, u_commit, f, ci, cj, S, Lc, nrm, C, lc, n, c_keys, c_ut, c_dus, E, mu,
+                   slip_kt):
+    """Contact part of :meth:`PredictorCorrector._forces` in one call: history lookup of the
+    contacts (keys ``ci n + cj``), forces and trial state (:func:`contact_forces`), the
+    predictor's tangential factor of slipping contacts, the stick/slip status (0 stick;
+    1 / 2 slip with F_t > 0 / < 0: the return mapping updated the slip), ``|f_c|`` and
+    ``f - f_c``. Same operations as the former NumPy sequence (norm: the same BLAS ``ddot``):
+    bitwise unchanged.
+    Returns (f - f_c, keys, ut0, dus0, du, F_n, F_t, u_t, du_s, tfac, status, |f_c|)."""
+    keys = ci * n + cj
+    ut0, dus0 = _lookup2(c_keys, keys, c_ut, c_dus)
+    du = (u - u_commit).reshape(-1, 3)
+    fc, Fn, Ft, ut, dus = contact_forces(X, u.reshape(-1, 3), du, ci, cj, S, Lc, nrm, C, lc,
+                                         ut0, dus0, E, mu, len(u))
+    m = len(ci)
+    tfac = np.empty(m)
+    st = np.empty(m, np.int64)
+    for q in range(m):
+        # slipping contacts: no tangential stiffness in the predictor (their F_t = mu F_n)
+        tfac[q] = slip_kt if abs(Ft[q]) >= mu * Fn[q] * (1 - 1e-9) else 1.0
+        st[q] = (1 if Ft[q] > 0 else 2) if dus[q] != dus0[q] else 0
+    fc_norm = np.sqrt(np.dot(fc, fc))
+    return f - fc, keys, ut0, dus0, du, Fn, Ft, ut, dus, tfac, st, fc_norm
+
+
+@numba.njit(cache=True)
+def _residual(F_ext, f_int, free, fc_norm, floor):
+    """Residual on the free dofs and its norm relative to
+    ``max(|f_ext|, |f_c|, floor)`` (:meth:`PredictorCorrector.equilibrium`), in one call
+    (norms: the BLAS ``ddot`` of ``np.linalg.norm``, bitwise unchanged)."""
+    r = np.where(free, F_ext - f_int, 0.0)
+    f_ext = np.where(free, F_ext, f_int)
+    ref = max(np.sqrt(np.dot(f_ext, f_ext)), fc_norm, floor)
+    return r, np.sqrt(np.dot(r, r)) / ref
 
 
 class PredictorCorrector:
@@ -146,25 +177,18 @@ class PredictorCorrector:
             return f, None
         t0 = time.perf_counter()
         cs = self.detector.detect(u.reshape(-1, 3), self.active, self._bonded())
-        keys = cs.keys(self.n)
-        ut0, dus0 = _lookup(self.c_keys, keys, self.c_ut, self.c_dus)
-        du = (u - u_commit).reshape(-1, 3)
-        fc, Fn, Ft, ut, dus = contact_forces(
-            self.L.centres, u.reshape(-1, 3), du, cs.ci, cs.cj, cs.S, cs.Lc, cs.nrm, cs.C,
-            cs.lc, ut0, dus0, self.mat.E_bar, self.mat.mu, self.ndof,
-        )
-        # slipping contacts: no tangential stiffness in the predictor (their F_t = mu F_n)
-        cs.tfac = np.where(np.abs(Ft) >= self.mat.mu * Fn * (1 - 1e-9), self.opt.slip_kt, 1.0)
-        st = _status(Ft, dus, dus0)
+        f, keys, ut0, dus0, du, Fn, Ft, ut, dus, cs.tfac, st, self._fc_norm = _contact_state(
+            self.L.centres, u, u_commit, f, cs.ci, cs.cj, cs.S, cs.Lc, cs.nrm, cs.C, cs.lc,
+            self.n, self.c_keys, self.c_ut, self.c_dus, self.mat.E_bar, self.mat.mu,
+            self.opt.slip_kt)
         flip = self._flipped(keys, st)
         if self.opt.predictor == "consistent" and len(cs):
             # evaluated only if a predictor solve follows (not at the converged iterate)
             frozen = st if self.opt.frozen_status else None
             cs.jacobian = lambda: self._jacobian(u, du, cs, ut0, dus0, frozen, flip, Ft)
-        self._fc_norm = float(np.linalg.norm(fc))
         self.timers["contact"] += time.perf_counter() - t0
         # fc is the force exerted ON the particles: it enters the internal forces with "-"
-        return f - fc, (cs, keys, Fn, Ft, ut, dus)
+        return f, (cs, keys, Fn, Ft, ut, dus)
 
     def _flipped(self, keys: np.ndarray, st: np.ndarray) -> np.ndarray:
         """Contacts cycling between stick and slip: status changed at least twice over the
@@ -270,14 +294,11 @@ class PredictorCorrector:
         n_down = 0
         for it in range(self.opt.max_iter + 1):
             f_int, trial = self._forces(u, u_commit)
-            r = np.where(free, F_ext - f_int, 0.0)
-            f_ext = np.where(free, F_ext, f_int)
             # reference: the external forces (spec), or the contact forces when larger - once
             # the specimen has separated the reactions vanish while wedged particles keep
             # self-equilibrated contact forces, and 1e-7 of a vanishing reaction is below
             # the float64 resolution of those forces (measured: equilibria stuck at 1e-6)
-            ref = max(np.linalg.norm(f_ext), self._fc_norm, floor)
-            res = np.linalg.norm(r) / ref
+            r, res = _residual(F_ext, f_int, free, self._fc_norm, floor)
             if self.debug:
                 nc = len(trial[0]) if trial is not None else 0
                 print(f"    it {it} res {res:.3e} h {h} contacts {nc} |u| {np.abs(u).max():.3e}")
