@@ -70,7 +70,7 @@ def _max_move(u, u_ref, radius, active) -> float:
 
 @numba.njit(cache=True)
 def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, beam, active, bonded, gap, u_gap,
-                        area_tol, D):
+                        area_tol, D, sub):
     """:func:`qfwall.lattice.geometry.narrow_phase` over the candidates that may touch
     (both particles ``active``, ``beam`` index -1 or not ``bonded``), skipping the pairs that
     provably stay apart.
@@ -82,11 +82,14 @@ def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, beam, active, bonde
     below ``gap[q]`` the pair is not clipped (same result, measured: ~2000 candidate pairs
     against ~160 contacts per call on the 2500-particle tension test). Updates ``gap`` and
     ``u_gap`` in place; returns (i, j, S_r - area_tol, L_c, n, C, l_c) of the overlapping
-    pairs, ``1/l_c = (1/D_i + 1/D_j)/2`` (eq. 2.3; D: particle diameters).
+    pairs, ``1/l_c = (1/D_i + 1/D_j)/2`` (eq. 2.3; D: particle diameters). Only the
+    candidates ``sub`` (increasing indices) are visited: :class:`ContactDetector` passes those
+    that may touch for the current ``active`` and ``bonded`` (~2200 of ~8800 on the
+    2500-particle tension test: 25 us of ~125 us per call).
     """
-    keep, S, Lc, nrm, C, P, Q, R = _pair_buffers(len(pi))
+    keep, S, Lc, nrm, C, P, Q, R = _pair_buffers(len(sub))
     k = 0
-    for q in range(len(pi)):
+    for q in sub:
         i = pi[q]
         j = pj[q]
         if not (active[i] and active[j]) or (beam[q] >= 0 and bonded[beam[q]]):
@@ -149,6 +152,7 @@ class ContactDetector:
         self.beam_keys = lattice.bi * self.n + lattice.bj  # sorted (mesh.generate)
         self.u_ref = None
         self.n_builds = 0
+        self._sub = None  # candidates that may touch (narrow_phase_cached), for self._sub_key
 
     def _build(self, u: np.ndarray, active: np.ndarray) -> None:
         Xc = self.X + u[:, :2]
@@ -164,20 +168,31 @@ class ContactDetector:
         self.u_gap = np.zeros((len(self.pi), 6))
         self.u_ref = u.copy()
         self.n_builds += 1
+        self._sub = None
 
     def _valid(self, u: np.ndarray, active: np.ndarray) -> bool:
         if self.u_ref is None:
             return False
         return _max_move(u, self.u_ref, self.radius, active) < 0.5 * self.skin
 
-    def detect(self, u: np.ndarray, active: np.ndarray, bonded: np.ndarray) -> ContactSet:
-        """Contacts at ``u`` (n, 3); ``bonded`` (nb,) bool: beams that exclude contact."""
+    def detect(self, u: np.ndarray, active: np.ndarray, bonded: np.ndarray,
+               key=None) -> ContactSet:
+        """Contacts at ``u`` (n, 3); ``bonded`` (nb,) bool: beams that exclude contact.
+
+        ``key``: any value that changes whenever ``active`` or ``bonded`` change (the
+        solver's removal counters); with it the candidates that may touch are kept from one
+        call to the next, without it they are selected again."""
         if not self._valid(u, active):
             self._build(u, active)
+        if key is None or self._sub is None or key != self._sub_key:
+            b = self.beam
+            may = active[self.pi] & active[self.pj] & ~((b >= 0) & bonded[np.maximum(b, 0)])
+            self._sub = np.flatnonzero(may)
+            self._sub_key = key
         # effective area S_r - S_tol: the normal force E S / l_c then starts from 0 at the
         # detection threshold instead of jumping by E S_tol / l_c (that jump made touching
         # faces of broken beams flip in and out of contact between iterations: equilibria
         # stuck at a residual of ~1e-5 N, measured); S_tol = 1e-10 l_p^2 is negligible
         return ContactSet(*narrow_phase_cached(
             self.X, u, self.verts, self.nverts, self.radius, self.pi, self.pj, self.beam,
-            active, bonded, self.gap, self.u_gap, self.area_tol, self.D))
+            active, bonded, self.gap, self.u_gap, self.area_tol, self.D, self._sub))

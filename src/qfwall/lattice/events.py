@@ -80,7 +80,8 @@ class EventDriven:
 
     def _contacts_at(self, u: np.ndarray) -> bool:
         t0 = time.perf_counter()
-        cs = self.detector.detect(u.reshape(-1, 3), self.active, self._bonded())
+        cs = self.detector.detect(u.reshape(-1, 3), self.active, self._bonded(),
+                                  (self.version, self._n_groups))
         self.timers["contact"] += time.perf_counter() - t0
         return len(cs) > 0
 

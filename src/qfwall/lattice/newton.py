@@ -176,7 +176,8 @@ class PredictorCorrector:
         if not self.opt.contact:
             return f, None
         t0 = time.perf_counter()
-        cs = self.detector.detect(u.reshape(-1, 3), self.active, self._bonded())
+        cs = self.detector.detect(u.reshape(-1, 3), self.active, self._bonded(),
+                                  (self.version, self._n_groups))
         f, keys, ut0, dus0, du, Fn, Ft, ut, dus, cs.tfac, st, self._fc_norm = _contact_state(
             self.L.centres, u, u_commit, f, cs.ci, cs.cj, cs.S, cs.Lc, cs.nrm, cs.C, cs.lc,
             self.n, self.c_keys, self.c_ut, self.c_dus, self.mat.E_bar, self.mat.mu,
