@@ -121,17 +121,7 @@ def _clip_into(P, nP, Q, nQ, out, buf) -> int:
     """:func:`clip_convex` with the scratch buffer ``buf`` given (it may be ``P``, which is
     then overwritten): the clipped polygon alternates between ``out`` and ``buf``, no
     allocation and no copy per edge (the contact linearisation clips ~5 M times per
-    2500-particle tension test).
-
-    An edge of Q whose inner half-plane holds the disc of radius ``max |P_k|`` about the
-    origin (the frame of :func:`_geometry` is centred on P's particle), with a margin of
-    1e-9 relative far above the rounding of the vertex tests, leaves every vertex inside:
-    Sutherland-Hodgman would copy the polygon unchanged, so the edge is skipped (same
-    vertices in the same order: bitwise the full clip). Of the ~6 edges of a neighbour
-    in contact, those facing away from P are skipped so."""
-    r2 = 0.0
-    for k in range(nP):
-        r2 = max(r2, P[k, 0] * P[k, 0] + P[k, 1] * P[k, 1])
+    2500-particle tension test)."""
     src = P
     dst = out
     n = nP
@@ -145,9 +135,6 @@ def _clip_into(P, nP, Q, nQ, out, buf) -> int:
         by = Q[(e + 1) % nQ, 1]
         ex = bx - ax
         ey = by - ay
-        d0 = ey * ax - ex * ay  # inside-test value of the origin
-        if d0 > 0.0 and d0 * d0 > r2 * (ex * ex + ey * ey) * (1.0 + 1e-9):
-            continue
         m = 0
         for k in range(n):
             px = src[k, 0]
@@ -169,14 +156,14 @@ def _clip_into(P, nP, Q, nQ, out, buf) -> int:
             if m >= _BUF - 2:
                 break
         n = m
-        in_out = not in_out
-        if in_out:
+        if e % 2 == 0:
             src = out
             dst = buf
         else:
             src = buf
             dst = out
-    if not in_out:  # result in buf (or P, nothing clipped): copy to out
+        in_out = e % 2 == 0
+    if not in_out:  # result in buf (or P, nQ = 0): copy to out
         for k in range(n):
             out[k, 0] = src[k, 0]
             out[k, 1] = src[k, 1]
