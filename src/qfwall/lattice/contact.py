@@ -241,7 +241,8 @@ class ContactSet:
         return self.ci * n + self.cj
 
     def element_matrices(self, E: float, x: np.ndarray):
-        """(dofs (k, 6), predictor matrices (k, 6, 6)); ``x`` current centres (n, 2).
+        """(dofs (k, 6), predictor matrices (k, 6, 6)); ``x`` current centres (n, 2), used by
+        the springs only (may be None when a consistent linearisation is set).
 
         The consistent linearisation set by the solver (``ke``, or ``jacobian``: a callable
         evaluated once, when a predictor solve needs it) takes precedence over the springs

@@ -254,8 +254,8 @@ class ContactSolver:
         rtol = self.rtol if rtol is None else rtol
         self.n_solve += 1
         for attempt in range(2):
-            if not self.valid or attempt or len(idx) != len(self.base.idx) \
-                    or np.any(idx != self.base.idx):
+            if not self.valid or attempt or (idx is not self.base.idx and (
+                    len(idx) != len(self.base.idx) or np.any(idx != self.base.idx))):
                 self.base.refactor(K + element_matrix(cdofs, cke, K.shape[0]), idx)
                 self.valid = True
                 self._bpos, self._bke = self.base.pos[cdofs], cke.copy()

@@ -142,9 +142,11 @@ class PredictorCorrector:
         tolerance. All rejected.
         """
         t0 = time.perf_counter()
-        idx = np.flatnonzero(free)
+        idx = self.free_index() if free is self.free() else np.flatnonzero(free)
         if cs is not None and len(cs):
-            xc = self.L.centres + u.reshape(-1, 3)[:, :2]
+            # current centres: for the secant springs only (not the consistent linearisation)
+            xc = self.L.centres + u.reshape(-1, 3)[:, :2] \
+                if getattr(cs, "jacobian", None) is None else None
             dofs, ke = cs.element_matrices(self.mat.E_bar, xc)
             rtol = self.opt.gmres_rtol
             if res > 0.0:

@@ -217,6 +217,15 @@ class Solver(EventDriven, PredictorCorrector):
             self._free_key = key
         return self._free
 
+    def free_index(self) -> np.ndarray:
+        """``np.flatnonzero(self.free())``, cached like :meth:`free` (read-only)."""
+        free = self.free()
+        if getattr(self, "_free_index_of", None) is not free:
+            self._free_index = np.flatnonzero(free)
+            self._free_index.flags.writeable = False
+            self._free_index_of = free
+        return self._free_index
+
     def _bonded(self) -> np.ndarray:
         """Beams that exclude contact between their particles (intact, stiffness > 0);
         read-only, cached like :meth:`free`."""
