@@ -70,7 +70,7 @@ def _max_move(u, u_ref, radius, active) -> float:
 
 @numba.njit(cache=True)
 def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, beam, active, bonded, gap, u_gap,
-                        area_tol, D, sub):
+                        area_tol, D, sub, move_ref, thr):
     """:func:`qfwall.lattice.geometry.narrow_phase` over the candidates that may touch
     (both particles ``active``, ``beam`` index -1 or not ``bonded``), skipping the pairs that
     provably stay apart.
@@ -86,6 +86,13 @@ def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, beam, active, bonde
     candidates ``sub`` (increasing indices) are visited: :class:`ContactDetector` passes those
     that may touch for the current ``active`` and ``bonded`` (~2200 of ~8800 on the
     2500-particle tension test: 25 us of ~125 us per call).
+
+    ``move_ref``: the largest vertex motion ``M`` of the active particles since the
+    candidate list was built (:func:`_max_move`). Each particle's motion since the gap was
+    recorded is below ``M(now) + M(then)``, the pair's below twice that: with
+    ``thr[q] = gap / 2 - M(then)`` (1e-9 relative margin) the test ``M(now) < thr[q]``
+    proves the per-pair test true without reading the pair's dofs (one load instead of
+    ~15 and a square root for ~2000 pairs per call; same pairs skipped, bitwise unchanged).
     """
     keep, S, Lc, nrm, C, P, Q, R = _pair_buffers(len(sub))
     k = 0
@@ -95,6 +102,8 @@ def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, beam, active, bonde
         if not (active[i] and active[j]) or (beam[q] >= 0 and bonded[beam[q]]):
             continue
         if gap[q] > 0.0:
+            if move_ref < thr[q]:
+                continue
             dx = (u[i, 0] - u_gap[q, 0]) - (u[j, 0] - u_gap[q, 3])
             dy = (u[i, 1] - u_gap[q, 1]) - (u[j, 1] - u_gap[q, 4])
             move = (np.sqrt(dx * dx + dy * dy) + abs(u[i, 2] - u_gap[q, 2]) * radius[i]
@@ -107,6 +116,7 @@ def narrow_phase_cached(X, u, verts, nverts, radius, pi, pj, beam, active, bonde
             nQ = _placed(X, u, verts, nverts, j, i, Q)
             g = _sat_gap(P, nP, Q, nQ)
             gap[q] = g if g > 0.0 else 0.0
+            thr[q] = 0.5 * gap[q] * (1.0 - 1e-9) - move_ref
             for c in range(3):
                 u_gap[q, c] = u[i, c]
                 u_gap[q, 3 + c] = u[j, c]
@@ -166,14 +176,16 @@ class ContactDetector:
         self.beam = np.where(hit, pos, -1)
         self.gap = np.zeros(len(self.pi))  # distance lower bounds (narrow_phase_cached)
         self.u_gap = np.zeros((len(self.pi), 6))
+        self.thr = np.zeros(len(self.pi))  # motion thresholds (narrow_phase_cached)
         self.u_ref = u.copy()
         self.n_builds += 1
         self._sub = None
 
-    def _valid(self, u: np.ndarray, active: np.ndarray) -> bool:
+    def _move(self, u: np.ndarray, active: np.ndarray) -> float:
+        """Largest vertex motion since the candidate list was built (inf: no list)."""
         if self.u_ref is None:
-            return False
-        return _max_move(u, self.u_ref, self.radius, active) < 0.5 * self.skin
+            return np.inf
+        return _max_move(u, self.u_ref, self.radius, active)
 
     def detect(self, u: np.ndarray, active: np.ndarray, bonded: np.ndarray,
                key=None) -> ContactSet:
@@ -182,8 +194,10 @@ class ContactDetector:
         ``key``: any value that changes whenever ``active`` or ``bonded`` change (the
         solver's removal counters); with it the candidates that may touch are kept from one
         call to the next, without it they are selected again."""
-        if not self._valid(u, active):
+        move = self._move(u, active)
+        if not move < 0.5 * self.skin:
             self._build(u, active)
+            move = 0.0
         if key is None or self._sub is None or key != self._sub_key:
             b = self.beam
             may = active[self.pi] & active[self.pj] & ~((b >= 0) & bonded[np.maximum(b, 0)])
@@ -195,4 +209,5 @@ class ContactDetector:
         # stuck at a residual of ~1e-5 N, measured); S_tol = 1e-10 l_p^2 is negligible
         return ContactSet(*narrow_phase_cached(
             self.X, u, self.verts, self.nverts, self.radius, self.pi, self.pj, self.beam,
-            active, bonded, self.gap, self.u_gap, self.area_tol, self.D, self._sub))
+            active, bonded, self.gap, self.u_gap, self.area_tol, self.D, self._sub, move,
+            self.thr))
