@@ -305,3 +305,37 @@ def test_backtracking_keeps_the_equilibria_and_the_prescribed_displacement():
     common = sorted(set(a) & set(b))
     assert len(common) >= 8 and max(common) > 0.1  # past the peak (~0.08)
     _assert_same_equilibria(a, b, common)
+
+
+def test_auto_from_best_continues_from_the_best_consistent_iterate():
+    """solver.auto_from_best: at the switch to the secant matrix the iteration goes back to
+    the consistent phase's iterate of lowest residual - its residual is evaluated again,
+    identical - and the equilibria stay those of the consistent Newton."""
+    sets = INDIRECT + ["loading.history=[0.0, 4e-5]", "loading.max_damage_increment=0.0",
+                       "output.residuals=false"]
+    ref = build_driver(_force_bar(sets + ["solver.tangent=consistent"]), None)
+    ref.run()
+    d = build_driver(_force_bar(sets + ["solver.tangent=auto", "solver.auto_switch=1",
+                                        "solver.auto_from_best=true"]), None)
+    switched = []
+    step0 = d.newton.step
+
+    def step(*a, **k):
+        res = step0(*a, **k)
+        switched.append((d.newton.switched_at, res))
+        return res
+
+    d.newton.step = step
+    d.run()
+    assert d.newton.from_best > 0
+    n = 0
+    for at, res in switched:
+        r = res.residuals
+        if at is not None and r[at] > min(r[:at]):  # went back: iteration at + 1 re-evaluates
+            assert r[at + 1] == pytest.approx(min(r[:at]), rel=1e-12)
+            n += 1
+    assert n == d.newton.from_best
+    a, b = _curve(ref, "control"), _curve(d, "control")
+    common = set(a) & set(b)
+    assert len(common) >= 5
+    _assert_same_equilibria(a, b, common)

@@ -186,6 +186,10 @@ SCHEMA = {
                        choices=("consistent", "secant", "auto")),
         "auto_switch": Key(2, "auto: successive non-decreasing residuals before the switch",
                            int, check=positive),
+        "auto_from_best": Key(False, "auto: at the switch, continue with the secant matrix from "
+                              "the consistent phase's iterate of lowest residual (the step's "
+                              "start included) instead of the last one, when that is worse",
+                              bool),
         "secant_max_iterations": Key(80, "iteration cap with the secant matrix", int,
                                      check=positive),
         "secant_refactor": Key(1, "secant: assemble and factorise the matrix every N "
@@ -346,6 +350,7 @@ def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
     newton = Newton(problem.system, solver, NewtonOptions(
         sc["rtol"], sc["atol"], sc["max_iterations"], sc["line_search"],
         tangent=sc["tangent"], auto_switch=sc["auto_switch"],
+        auto_from_best=sc["auto_from_best"],
         secant_max_iterations=sc["secant_max_iterations"],
         secant_refactor=sc["secant_refactor"], acceleration=sc["acceleration"],
         anderson_depth=sc["anderson_depth"], anderson_patience=sc["anderson_patience"],

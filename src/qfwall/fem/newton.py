@@ -82,6 +82,9 @@ class NewtonOptions:
     #: it (up to ``backtrack_steps`` times) until it does not (0 = off)
     backtrack: float = 0.0
     backtrack_steps: int = 4
+    #: auto: at the switch to the secant matrix, go back to the consistent phase's iterate
+    #: with the lowest residual (the step's start included) when the current one is worse
+    auto_from_best: bool = False
 
 
 @dataclass
@@ -114,6 +117,8 @@ class Newton:
         self.comm = system.comm
         #: residual norms of every converged step (diagnostics, rate tests)
         self.history: list[list[float]] = []
+        #: auto switches that went back to the consistent phase's best iterate
+        self.from_best = 0
         #: steps in which Anderson acceleration was given up (``anderson_patience``)
         self.accel_dropped = 0
         #: halvings of an increment by ``backtrack`` (all steps)
@@ -189,6 +194,8 @@ class Newton:
                 accel.reset()  # safeguard: the combination did not lower the residual
             if rnorm < best[0]:
                 best = (rnorm, it)
+                if opt.auto_from_best and opt.tangent == "auto" and not secant:
+                    best_x = ([f.x.array.copy() for f in s.fields], lam, solves)
             elif accel is not None and secant and opt.anderson_patience \
                     and it - best[1] >= opt.anderson_patience:
                 accel = None  # no new lowest residual for a while: plain secant from here
@@ -236,6 +243,15 @@ class Newton:
                 secant, self.switched = True, True
                 self.switched_at = it
                 max_it = max(max_it, it + opt.secant_max_iterations)
+                if opt.auto_from_best and best[1] != it:
+                    # the consistent iterates made it worse: secant from the best of them
+                    # (the next pass evaluates the state and residual there)
+                    for f, a in zip(s.fields, best_x[0], strict=True):
+                        f.x.array[:] = a
+                    lam, solves = best_x[1], best_x[2]
+                    self.from_best += 1
+                    stalls, best = 0, (np.inf, it)
+                    continue
                 s.q.tangent = "secant"
                 if self._update_state():  # same iterate, secant matrix
                     return StepResult(False, it, lam, res, "material kernel failed at some points")
