@@ -111,6 +111,28 @@ def criterion(
 
 
 @numba.njit(cache=True)
+def most_critical(X, u, bi, bj, eps_cr, theta_cr, nu_c, intact, breakable) -> int:
+    """Beam with the largest :func:`criterion` P among the intact breakable ones if that P
+    exceeds 1, else -1 (the saw-tooth rule, §2.4.1); the first one on ties, and as
+    ``np.argmax`` a NaN first (then -1): one pass, no (nb,) arrays."""
+    best = -np.inf
+    b_best = -1
+    for b in range(len(bi)):
+        if not (intact[b] and breakable[b]):
+            continue
+        i = bi[b]
+        j = bj[b]
+        eps = axial_strain(X, u, i, j)
+        P = (1.0 + nu_c) * eps / eps_cr[b] + abs(u[i, 2] - u[j, 2]) / theta_cr[b]
+        if P != P:
+            return -1
+        if P > best:
+            best = P
+            b_best = b
+    return b_best if best > 1.0 else -1
+
+
+@numba.njit(cache=True)
 def first_crossing(
     X: np.ndarray,
     ua: np.ndarray,

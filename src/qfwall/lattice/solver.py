@@ -75,11 +75,12 @@ import time
 from dataclasses import dataclass, field
 from math import comb
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from qfwall.lattice.beams import BeamNetwork, criterion
+from qfwall.lattice.beams import BeamNetwork, most_critical
 from qfwall.lattice.contact import ContactSet
 from qfwall.lattice.detect import ContactDetector
 from qfwall.lattice.events import EventDriven
@@ -87,6 +88,22 @@ from qfwall.lattice.krylov import ContactSolver
 from qfwall.lattice.linsolve import LowRankSolver
 from qfwall.lattice.mesh import Lattice
 from qfwall.lattice.newton import PredictorCorrector, _lookup
+
+
+@numba.njit(cache=True)
+def _work_increment(free, F_lam, f_int, active, u, u_prev, f_prev):
+    """External forces ``f_ext`` (applied on free dofs, reactions ``f_int`` on prescribed
+    ones) and ``(f_prev + f_ext) . du`` over the active particles' dofs (trapezoid of
+    E_tot, eq. 5.1) in one pass; the dot product by the BLAS ``ddot`` of NumPy's ``@``."""
+    n = len(u)
+    f_ext = np.empty(n)
+    s = np.empty(n)
+    du = np.empty(n)
+    for k in range(n):
+        f_ext[k] = F_lam[k] if free[k] else f_int[k]
+        du[k] = u[k] - u_prev[k] if active[k // 3] else 0.0
+        s[k] = f_prev[k] + f_ext[k]
+    return f_ext, np.dot(s, du)
 
 
 @dataclass
@@ -404,9 +421,9 @@ class Solver(EventDriven, PredictorCorrector):
         """Energies between the previous equilibrium state and ``u`` at load ``lam``."""
         if f_int is None:
             f_int = self._K @ u
-        f_ext = np.where(self.free(), self.pb.F @ lam, f_int)
-        du = np.where(np.repeat(self.active, 3), u - self._u_prev, 0.0)
-        self.E_tot += 0.5 * float((self._f_prev + f_ext) @ du)
+        f_ext, work = _work_increment(self.free(), self.pb.F @ lam, f_int, self.active, u,
+                                      self._u_prev, self._f_prev)
+        self.E_tot += 0.5 * work
         # eq. 3.1: 1/2 (u K_prev u_prev - u_prev K u) = 1/2 u (K_prev - K) u_prev, as
         # K is symmetric: only the beams dropped since the previous state contribute
         self.E_F += 0.5 * self.net.pair_energy(self._dropped, u, self._u_prev)
@@ -424,13 +441,13 @@ class Solver(EventDriven, PredictorCorrector):
     def _most_critical(self, u: np.ndarray) -> int:
         """Beam with the largest P > 1 at ``u`` (-1 if none), the saw-tooth rule (§2.4.1)."""
         t0 = time.perf_counter()
-        cand = self._candidates()
-        P = criterion(self.L.centres, u.reshape(-1, 3), self.L.bi, self.L.bj,
-                      self.eps_cr, self.theta_cr, self.mat.nu_criterion)
-        P = np.where(cand, P, -np.inf)
-        b = int(np.argmax(P)) if len(P) else -1
+        b = -1
+        if len(self.broken) < self.opt.max_removals:
+            b = most_critical(self.L.centres, u.reshape(-1, 3), self.L.bi, self.L.bj,
+                              self.eps_cr, self.theta_cr, self.mat.nu_criterion,
+                              self.net.intact, self.net.breakable)
         self.timers["criterion"] += time.perf_counter() - t0
-        return b if b >= 0 and P[b] > 1.0 else -1
+        return b
 
     def _break(self, b: int, u: np.ndarray | None = None) -> None:
         self.remove_beam(b, u)
