@@ -84,19 +84,26 @@ def _arnoldi(V, H, k, w, cs, sn, g, dep_tol) -> int:
     (nothing stored) if ``w`` lies in ``span V[:k+1]`` within ``dep_tol |w|`` (a recycled
     direction that brings nothing new), 2 on an exact breakdown (``w`` in the span with
     ``dep_tol = 0``: the solution is in the search space), else 1."""
+    # dot products by BLAS (np.dot), the updates as explicit loops: the same operations as
+    # ``w -= h * V[j]`` and ``V[k+1] = w / hn`` without their temporaries
+    n = len(w)
     w0 = np.sqrt(np.dot(w, w))
     for j in range(k + 1):
-        h = np.dot(w, V[j])
+        vj = V[j]
+        h = np.dot(w, vj)
         H[j, k] = h
-        w -= h * V[j]
+        for i in range(n):
+            w[i] -= h * vj[i]
     hn = np.sqrt(np.dot(w, w))
     if dep_tol > 0.0 and hn <= dep_tol * w0:
         return 0
     H[k + 1, k] = hn
+    vk1 = V[k + 1]
     if hn > 0.0:
-        V[k + 1] = w / hn
+        for i in range(n):
+            vk1[i] = w[i] / hn
     else:
-        V[k + 1] = 0.0
+        vk1[:] = 0.0
     for j in range(k):
         a = H[j, k]
         c = H[j + 1, k]
