@@ -102,6 +102,15 @@ def _residual(F_ext, f_int, free, fc_norm, floor):
     return r, np.sqrt(np.dot(r, r)) / ref
 
 
+@numba.njit(cache=True)
+def _relaxed_step(u, idx, h, x):
+    """``u + h x`` on the free dofs ``idx`` (a new array; ``u[idx] += h * x`` of a copy)."""
+    out = u.copy()
+    for a in range(len(idx)):
+        out[idx[a]] += h * x[a]
+    return out
+
+
 class PredictorCorrector:
     """Methods of :class:`~qfwall.lattice.solver.Solver` for the equilibria with contacts."""
 
@@ -323,8 +332,7 @@ class PredictorCorrector:
                     # blow-up: take the step back, retry with h / 2 along the same direction
                     h = max(0.5 * h, self.opt.h_min)
                     n_down = 0
-                    u = acc[0].copy()
-                    u[acc[2]] += h * acc[3]
+                    u = _relaxed_step(acc[0], acc[2], h, acc[3])
                     self.n_backtracks += 1
                     continue
                 if (res - res_acc > self.opt.relax_tol
@@ -338,7 +346,6 @@ class PredictorCorrector:
                         n_down = 0
             idx, x = self._solve(r, free, u, trial[0] if trial is not None else None, res)
             acc = (u, res, idx, x)
-            u = u.copy()
-            u[idx] += h * x
+            u = _relaxed_step(u, idx, h, x)
         raise AssertionError("unreachable")
 
