@@ -247,8 +247,10 @@ class ContactSet:
         The consistent linearisation set by the solver (``ke``, or ``jacobian``: a callable
         evaluated once, when a predictor solve needs it) takes precedence over the springs
         of eq. 2.16-2.18."""
-        d = np.arange(3)
-        dofs = np.hstack((3 * self.ci[:, None] + d, 3 * self.cj[:, None] + d))
+        dofs = getattr(self, "dofs", None)  # set by the solver (newton._contact_state)
+        if dofs is None:
+            d = np.arange(3)
+            dofs = np.hstack((3 * self.ci[:, None] + d, 3 * self.cj[:, None] + d))
         if getattr(self, "ke", None) is None and getattr(self, "jacobian", None) is not None:
             self.ke = self.jacobian()
         if getattr(self, "ke", None) is not None:  # consistent linearisation (Solver)

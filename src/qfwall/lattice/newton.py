@@ -67,14 +67,16 @@ def _flip_counts(keys, st, keys0, st0, nflip0):
 
 @numba.njit(cache=True)
 def _contact_state(X, u, u_commit, f, ci, cj, S, Lc, nrm, C, lc, n, c_keys, c_ut, c_dus, E, mu,
-                   slip_kt):
+                   slip_kt, last_keys, last_st, last_nflip, count_flips):
     """Contact part of :meth:`PredictorCorrector._forces` in one call: history lookup of the
     contacts (keys ``ci n + cj``), forces and trial state (:func:`contact_forces`), the
     predictor's tangential factor of slipping contacts, the stick/slip status (0 stick;
     1 / 2 slip with F_t > 0 / < 0: the return mapping updated the slip), ``|f_c|`` and
-    ``f - f_c``. Same operations as the former NumPy sequence (norm: the same BLAS ``ddot``):
-    bitwise unchanged.
-    Returns (f - f_c, keys, ut0, dus0, du, F_n, F_t, u_t, du_s, tfac, status, |f_c|)."""
+    ``f - f_c``, the status-change counts (:func:`_flip_counts` against the previous
+    iterate's ``last_*`` if ``count_flips``, else 0) and the contact dofs (k, 6). Same
+    operations as the former NumPy sequence (norm: the same BLAS ``ddot``): bitwise
+    unchanged. Returns (f - f_c, keys, ut0, dus0, du, F_n, F_t, u_t, du_s, tfac, status,
+    |f_c|, flip counts, dofs)."""
     keys = ci * n + cj
     ut0, dus0 = _lookup2(c_keys, keys, c_ut, c_dus)
     du = (u - u_commit).reshape(-1, 3)
@@ -88,7 +90,16 @@ def _contact_state(X, u, u_commit, f, ci, cj, S, Lc, nrm, C, lc, n, c_keys, c_ut
         tfac[q] = slip_kt if abs(Ft[q]) >= mu * Fn[q] * (1 - 1e-9) else 1.0
         st[q] = (1 if Ft[q] > 0 else 2) if dus[q] != dus0[q] else 0
     fc_norm = np.sqrt(np.dot(fc, fc))
-    return f - fc, keys, ut0, dus0, du, Fn, Ft, ut, dus, tfac, st, fc_norm
+    if count_flips and m > 0:
+        nflip = _flip_counts(keys, st, last_keys, last_st, last_nflip)
+    else:
+        nflip = np.zeros(m, np.int64)
+    dofs = np.empty((m, 6), np.int64)
+    for q in range(m):
+        for a in range(3):
+            dofs[q, a] = 3 * ci[q] + a
+            dofs[q, 3 + a] = 3 * cj[q] + a
+    return f - fc, keys, ut0, dus0, du, Fn, Ft, ut, dus, tfac, st, fc_norm, nflip, dofs
 
 
 @numba.njit(cache=True)
@@ -189,11 +200,19 @@ class PredictorCorrector:
         t0 = time.perf_counter()
         cs = self.detector.detect(u.reshape(-1, 3), self.active, self._bonded(),
                                   (self.version, self._n_groups))
-        f, keys, ut0, dus0, du, Fn, Ft, ut, dus, cs.tfac, st, self._fc_norm = _contact_state(
+        # stick/slip cycles: status changed at least twice over the iterates of this
+        # equilibrium (self._last_status: the previous iterate's, reset per equilibrium)
+        last = getattr(self, "_last_status", None)
+        count = last is not None and self.opt.flip_average
+        if not count:
+            last = (self.c_keys, self.c_keys, self.c_keys)  # unused placeholders (int64)
+        (f, keys, ut0, dus0, du, Fn, Ft, ut, dus, cs.tfac, st, self._fc_norm, nflip,
+         cs.dofs) = _contact_state(
             self.L.centres, u, u_commit, f, cs.ci, cs.cj, cs.S, cs.Lc, cs.nrm, cs.C, cs.lc,
             self.n, self.c_keys, self.c_ut, self.c_dus, self.mat.E_bar, self.mat.mu,
-            self.opt.slip_kt)
-        flip = self._flipped(keys, st)
+            self.opt.slip_kt, last[0], last[1], last[2], count)
+        self._last_status = (keys, st, nflip)
+        flip = nflip >= 2
         if self.opt.predictor == "consistent" and len(cs):
             # evaluated only if a predictor solve follows (not at the converged iterate)
             frozen = st if self.opt.frozen_status else None
@@ -202,22 +221,10 @@ class PredictorCorrector:
         # fc is the force exerted ON the particles: it enters the internal forces with "-"
         return f, (cs, keys, Fn, Ft, ut, dus)
 
-    def _flipped(self, keys: np.ndarray, st: np.ndarray) -> np.ndarray:
-        """Contacts cycling between stick and slip: status changed at least twice over the
-        iterates of this equilibrium (bool). Records this iterate's status and change count
-        (``self._last_status``, reset per equilibrium)."""
-        last = getattr(self, "_last_status", None)
-        if last is not None and self.opt.flip_average and len(keys):
-            nflip = _flip_counts(keys, st, last[0], last[1], last[2])
-        else:
-            nflip = np.zeros(len(keys), np.int64)
-        self._last_status = (keys, st, nflip)
-        return nflip >= 2
-
     def _jacobian(self, u, du, cs, ut0, dus0, frozen, flip, Ft) -> np.ndarray:
         """Consistent contact linearisation (:func:`contact_jacobians`); contacts cycling
-        between stick and slip (:meth:`_flipped`) get the mean of the stick and the slip
-        tangents (``solver.flip_average``).
+        between stick and slip (two status changes, :func:`_contact_state`) get the mean of
+        the stick and the slip tangents (``solver.flip_average``).
 
         Measured on the cyclic demo (l_p = 10 mm, seed 0): the unconverged equilibria were
         one contact alternating stick -> slip -> stick at every iteration with the contact
