@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import shapely
 
-from qfwall.lattice.beams import global_stiffness
+from qfwall.lattice.beams import criterion, global_stiffness, most_critical
 from qfwall.lattice.mesh import generate
 
 
@@ -73,3 +73,22 @@ def test_bad_mesh_input_names_the_key():
         generate(0.1, 0.1, -0.01, 0)
     with pytest.raises(ValueError, match=r"notches\[0\]"):
         generate(0.1, 0.1, 0.01, 0, notches=[[0.05, 0.0, 0.01, 0.02]])
+
+
+def test_most_critical_beam_is_the_largest_criterion_among_candidates():
+    """The saw-tooth choice (§2.4.1): the intact breakable beam with the largest P of
+    eq. 2.24 if P > 1, else -1 - against the criterion of every beam."""
+    rng = np.random.default_rng(7)
+    n, nb = 30, 80
+    X = rng.random((n, 2))
+    bi = rng.integers(0, n - 1, nb)
+    bj = bi + 1 + rng.integers(0, n - 1 - bi)
+    eps_cr, theta_cr = 1e-4 * (1 + rng.random(nb)), 1e-3 * (1 + rng.random(nb))
+    for scale in (1e-6, 1e-4, 1e-3):
+        u = scale * rng.standard_normal((n, 3))
+        intact, breakable = rng.random(nb) < 0.8, rng.random(nb) < 0.9
+        P = criterion(X, u, bi, bj, eps_cr, theta_cr, 0.2)
+        P = np.where(intact & breakable, P, -np.inf)
+        want = int(np.argmax(P)) if P.max() > 1.0 else -1
+        assert most_critical(X, u, bi, bj, eps_cr, theta_cr, 0.2, intact, breakable) == want
+    assert want >= 0  # the largest displacements break something

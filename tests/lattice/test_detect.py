@@ -53,3 +53,33 @@ def test_overlap_area_is_translation_invariant():
     np.testing.assert_array_equal(keep, keep2)
     assert len(keep) > 20
     assert np.max(np.abs(S2 - S)) < 1e-18  # absolute coordinates: 4e-17 (measured)
+
+
+def test_candidates_kept_per_key_follow_bonds_and_active_particles():
+    """With a ``key`` the candidates that may touch are kept between calls: breaking beams
+    and removing particles (new key each time) gives the contacts of the full narrow phase
+    restricted to unbonded pairs of active particles, at every configuration."""
+    L = _lattice()
+    det = ContactDetector(L)
+    rng = np.random.default_rng(3)
+    active = np.ones(L.n, bool)
+    bonded = rng.random(L.nb) < 0.5
+    u = np.zeros((L.n, 3))
+    key = 0
+    for step in range(120):
+        u = u + 1e-3 * L.l_p * rng.standard_normal((L.n, 3)) * [1.0, 1.0, 1.0 / L.l_p]
+        if step % 20 == 10:  # break beams, drop a particle: the caller changes its key
+            bonded = bonded & (rng.random(L.nb) < 0.8)
+            active[rng.integers(L.n)] = False
+            key += 1
+        cs = det.detect(u, active, bonded, key)
+        keep, S, Lc, nrm, C = narrow_phase(L.centres, u, L.verts, L.nverts, det.pi, det.pj,
+                                           det.area_tol)
+        b = det.beam[keep]
+        ok = (active[det.pi[keep]] & active[det.pj[keep]]
+              & ~((b >= 0) & bonded[np.maximum(b, 0)]))
+        np.testing.assert_array_equal(cs.ci, det.pi[keep][ok])
+        np.testing.assert_array_equal(cs.cj, det.pj[keep][ok])
+        np.testing.assert_array_equal(cs.S, S[ok] - det.area_tol)
+        np.testing.assert_array_equal(cs.nrm, nrm[ok])
+    assert key == 6 and len(cs) > 0

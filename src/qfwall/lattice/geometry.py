@@ -6,10 +6,13 @@ Verlet candidate list of :mod:`qfwall.lattice.detect`).
 Narrow phase: intersection of the two convex particle polygons. The spec names the
 O(n+m) algorithm of O'Rourke et al. (1982); here the Sutherland–Hodgman clip of one convex
 polygon by the other is used instead (O(n m), n, m ~ 6): for such small polygons it is
-as fast and has no degenerate-case logic to get wrong. From the intersection polygon:
-area ``S_r``, width ``L_c`` (longest segment = diameter of the convex polygon, between two
-vertices), normal ``n`` perpendicular to it (oriented from i to j), tangent
-``t = (-n_y, n_x)``, application point ``C`` = centroid.
+as fast and has no degenerate-case logic to get wrong. Session 7, measured and reverted:
+skipping the clip edges whose half-plane holds P's bounding disc (bitwise the same
+polygon) did not change the contact linearisation's time (273 / 531 against 273 / 530 us
+per call at 162 / 281 contacts): the test costs what the skipped vertex tests save.
+From the intersection polygon: area ``S_r``, width ``L_c`` (longest segment = diameter of
+the convex polygon, between two vertices), normal ``n`` perpendicular to it (oriented from
+i to j), tangent ``t = (-n_y, n_x)``, application point ``C`` = centroid.
 """
 
 from __future__ import annotations

@@ -55,6 +55,13 @@ timer 8.8 (9.1, 9.0) against 9.0-9.2 s; counted within the 8 they only refactori
 (132 / 147 factorizations). The base refactorized at a removal when the last GMRES needed
 >= 6 (4) iterations: 128 (168) factorizations, timers 11.90 -> 12.24 (13.25) s.
 
+Session 7: each iteration is one triangular solve and one Numba call
+(:func:`_contact_step`), bitwise the former NumPy sequence. Estimated and not built:
+deferring the Woodbury correction ``Z w`` (the ``dgemv``, 35 of the ~90 us of the step) to
+the GMRES solution would need ``z`` on the ~900 contact dofs at each iteration; gathered
+from the column-major ``Z`` those rows cost as much as the product (one cache line per
+entry), with a row-major copy of ``Z`` ~0.12 s per run would be saved at a rounding change.
+
 Measured and rejected in session 4: recycling the last 8 preconditioned directions ``z``
 of the previous solves (kept with their lattice images ``K z``, so that their images under
 the current matrix need contact elements only, no triangular solve). First in the search

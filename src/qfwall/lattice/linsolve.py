@@ -24,6 +24,8 @@ panels 0.56 ms, the same over L alone (``U = D L^T`` of a symmetrized preconditi
 0.57 ms, relaxed supernodes (width 16-128, explicit zeros) 0.67-1.9 ms, against 0.6-0.8 ms
 for ``SuperLU.solve`` on the same (shared) machine: the solves are bound by the short
 columns (mean supernode width 4), not by memory; not worth a second factor format.
+Session 7, measured and not kept: the free-dof block ``K[idx][:, idx]`` extracted by one
+Numba pass (same CSR arrays) 0.46 against 0.77 ms, i.e. 0.03 s for 110 factorizations.
 """
 
 from __future__ import annotations

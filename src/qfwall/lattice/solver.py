@@ -67,6 +67,22 @@ and per-iteration NumPy bookkeeping; the polygon clip allocated a buffer and cop
 polygon per edge (contact linearisation 1.86 -> 1.42 s, detection 1.20 -> 1.14 s under
 cProfile). With the clip, GMRES bases, masks, lookups and gauge fits made allocation-free
 or cached (results bitwise unchanged): 21.3 -> 19.8 s CPU at 0.64 ms per triangular solve.
+
+Session 7 (same test, seed 0; results bitwise unchanged, curves and final u hashed, seed 101
+too): one Numba call per GMRES iteration (Woodbury correction with LAPACK ``dgetrs`` as an
+external symbol, contact products, Arnoldi; :mod:`~qfwall.lattice.krylov`), one per
+``_forces`` for the contact state (lookup, forces, slip factor, status, change counts,
+``|f_c|``, dofs) and one for the residual and its norms, the narrow phase over the
+candidates that may touch with a motion bound proving the apart pairs apart
+(:mod:`~qfwall.lattice.detect`), the most critical beam, the work increment and the relaxed
+update in one pass each. cProfile outside SuperLU (solve + gstrf): 10.3 -> 9.0 s (SuperLU
+8.9 + 2.1 s before, 9.1 + 2.1 s after: the machine's speed varies by +-10 %); alternated
+idle runs against the session-6 code (94290d2), CPU s: 19.66 / 19.63 / 20.15 / 19.80 / 20.39
+/ 20.34 against 19.11 / 19.54 / 18.68 / 18.87 / 18.89 / 19.44 at the intermediate commits.
+Left per run: contact linearisation 1.27 s (240 ns per contact-law evaluation, ~100 of them
+the clip), GMRES step kernel 1.0 s (35 of its ~90 us the Woodbury ``dgemv``), narrow phase
+0.7 s (the ~300 touching pairs), ``K u`` 0.75 s (SciPy's CSR product: a Numba one took
+198 us against 97 us, BSR 117 us).
 """
 
 from __future__ import annotations
