@@ -56,11 +56,13 @@ timer 8.8 (9.1, 9.0) against 9.0-9.2 s; counted within the 8 they only refactori
 >= 6 (4) iterations: 128 (168) factorizations, timers 11.90 -> 12.24 (13.25) s.
 
 Session 7: each iteration is one triangular solve and one Numba call
-(:func:`_contact_step`), bitwise the former NumPy sequence. Estimated and not built:
-deferring the Woodbury correction ``Z w`` (the ``dgemv``, 35 of the ~90 us of the step) to
-the GMRES solution would need ``z`` on the ~900 contact dofs at each iteration; gathered
-from the column-major ``Z`` those rows cost as much as the product (one cache line per
-entry), with a row-major copy of ``Z`` ~0.12 s per run would be saved at a rounding change.
+(:func:`_contact_step`), bitwise the former NumPy sequence. Measured and reverted: the
+Woodbury correction ``Z w`` (the ``dgemv``, 35 of the ~90 us of the step) deferred to the
+GMRES solution (``z_k`` formed on the ~900 contact dofs only, for the products): step 92 ->
+72 us, but the solution 15 -> 58 us (the product once per solve, 2.7 iterations a solve)
+and the row gather from the column-major ``Z`` 12 us a solve: no time saved, and the
+rounding moved the iterates (seed 0 / 101: 4111 / 3976 against 4106 / 3922 predictor
+iterations). A row-major copy of ``Z`` would save ~0.1 s at most.
 
 Measured and rejected in session 4: recycling the last 8 preconditioned directions ``z``
 of the previous solves (kept with their lattice images ``K z``, so that their images under
