@@ -133,7 +133,7 @@ def _arnoldi(V, H, k, w, cs, sn, g, dep_tol) -> int:
 
 
 @numba.njit(cache=True)
-def _contact_step(y, k, V, Z, H, cs, sn, g, rows, vals, c, Zm, lu, piv, cpos, cke, bpos,
+def _contact_step(y, k, V, Z, H, cs, sn, g, rows, vals, c, ZmT, luT, piv, cpos, cke, bpos,
                   bke) -> int:
     """One GMRES iteration of :class:`ContactSolver` after the triangular solve
     ``y = K0^-1 v_k``: ``z_k`` = its Woodbury correction (:func:`woodbury`),
@@ -141,7 +141,7 @@ def _contact_step(y, k, V, Z, H, cs, sn, g, rows, vals, c, Zm, lu, piv, cpos, ck
     step; returns the status of :func:`_arnoldi`. One Numba call instead of ~10 NumPy /
     SciPy calls per iteration (same operations in the same order: bitwise unchanged)."""
     zk = Z[k]
-    woodbury(y, rows, vals, c, Zm, lu, piv, zk)
+    woodbury(y, rows, vals, c, ZmT, luT, piv, zk)
     w = np.zeros(len(zk))
     element_matvec_free(cpos, cke, zk, w, 1.0)
     element_matvec_free(bpos, bke, zk, w, -1.0)

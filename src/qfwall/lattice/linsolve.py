@@ -53,10 +53,13 @@ _dgetrs = types.ExternalFunction(
 
 
 @numba.njit(cache=True)
-def woodbury(y, rows, vals, c, Zm, lu, piv, out) -> None:
+def woodbury(y, rows, vals, c, ZmT, luT, piv, out) -> None:
     """``out = y - Z (I + C U^T Z)^{-1} C U^T y`` (Woodbury, see :class:`LowRankSolver`):
-    ``U`` by its rows (m, 6) and values (m, 6), ``Z = Zm`` (n, m), the capacitance matrix
-    by its LU (``lu`` column-major, ``piv`` 1-based int32: LAPACK's). One call instead of
+    ``U`` by its rows (m, 6) and values (m, 6), ``Z`` by ``ZmT = Z.T`` (m, n; C-contiguous
+    for every m, so one compiled signature: an (n, m) argument is typed C for m <= 1 and F
+    above, and the second signature was loaded inside the timed run), the capacitance matrix
+    by its LU (``luT``: the transpose of LAPACK's column-major factor, also C-contiguous for
+    every m; ``piv`` 1-based int32). One call instead of
     five NumPy / SciPy ones per GMRES iteration. Bitwise the former NumPy expression:
     ``U^T y`` summed in the two-lane order of NumPy's ``einsum`` (SSE baseline), the
     capacitance solve by the same ``dgetrs``, ``Z w`` by the same BLAS ``dgemv``."""
@@ -79,9 +82,9 @@ def woodbury(y, rows, vals, c, Zm, lu, piv, out) -> None:
     iv[3] = m
     trans = np.empty(1, np.int8)
     trans[0] = 78  # "N"
-    _dgetrs(trans.ctypes, iv[0:1].ctypes, iv[1:2].ctypes, lu.ctypes, iv[2:3].ctypes, piv.ctypes,
-            w.ctypes, iv[3:4].ctypes, iv[4:5].ctypes)
-    t = np.dot(Zm, w)
+    _dgetrs(trans.ctypes, iv[0:1].ctypes, iv[1:2].ctypes, luT.ctypes, iv[2:3].ctypes,
+            piv.ctypes, w.ctypes, iv[3:4].ctypes, iv[4:5].ctypes)
+    t = np.dot(ZmT.T, w)
     for i in range(len(y)):
         out[i] = y[i] - t[i]
 
@@ -193,16 +196,16 @@ class LowRankSolver:
         return self._cap
 
     def woodbury_args(self) -> tuple:
-        """``(rows, vals, c, Z, lu, piv)`` of :func:`woodbury` for the current removals."""
+        """``(rows, vals, c, Z.T, lu.T, piv)`` of :func:`woodbury` for the current removals."""
         if self._wb is None:
             m = self.m
             if m == 0:
                 self._wb = (np.zeros((0, 6), np.int64), np.zeros((0, 6)), np.zeros(0),
-                            self.Z[:, :0], np.zeros((0, 0), order="F"), np.zeros(0, np.int32))
+                            self.Z[:, :0].T, np.zeros((0, 0)), np.zeros(0, np.int32))
             else:
                 lu, piv = self._capacitance()
-                self._wb = (self.U_rows[:m], self.U_vals[:m], self.c[:m], self.Z[:, :m],
-                            np.asfortranarray(lu), (piv + 1).astype(np.int32))
+                self._wb = (self.U_rows[:m], self.U_vals[:m], self.c[:m], self.Z[:, :m].T,
+                            np.asfortranarray(lu).T, (piv + 1).astype(np.int32))
         return self._wb
 
     def solve(self, r_free: np.ndarray) -> np.ndarray:
@@ -224,14 +227,12 @@ class LowRankSolver:
         return self._correct(self.Z[:, sl] @ alpha)
 
     def _correct(self, y: np.ndarray) -> np.ndarray:
-        """Woodbury: ``K^{-1} r`` from ``y = K0^{-1} r``."""
+        """Woodbury: ``K^{-1} r`` from ``y = K0^{-1} r`` (NumPy: ~850 calls a test; the GMRES
+        iterations use :func:`woodbury`, whose first call from Python would load a second
+        compiled signature, 0.11 s, inside the timed run)."""
         m = self.m
         if m == 0:
             return y
-        if y.ndim == 1:
-            out = np.empty_like(y)
-            woodbury(y, *self.woodbury_args(), out)
-            return out
         rows, vals, c = self.U_rows[:m], self.U_vals[:m], self.c[:m]
         Uty = np.einsum("ak,ak...->a...", vals, y[rows])
         w = sla.lu_solve(self._capacitance(), c.reshape((m,) + (1,) * (y.ndim - 1)) * Uty,
