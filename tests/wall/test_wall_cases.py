@@ -3,6 +3,8 @@ convergence with h, a short cycle in CI (energy balance, report), 1 vs 2 ranks."
 
 from __future__ import annotations
 
+import json
+import re
 import subprocess
 import sys
 import tomllib
@@ -114,7 +116,8 @@ def short_cycle(tmp_path_factory):
     out = tmp_path_factory.mktemp("wall") / "cycle"
     wall_run.run(wall_run.DEMOS / "cyclic.toml", out,
                  ["loading.history=[0.0, 0.3, 0.0]", "loading.increment=3e-5",
-                  "loading.max_increment=3e-5", "solver.rtol=1e-4"])  # the balance at 1e-4
+                  "loading.max_increment=3e-5", "solver.rtol=1e-4",  # the balance at 1e-4
+                  "output.residuals=true"])
     return out
 
 
@@ -151,6 +154,15 @@ def test_report_writes_figures(short_cycle):
     for name in ("force_u9_u10.png", "energy.png", "energy.csv", "crack_0.3MN.png",
                  "rebar_0.3MN.png", "report.txt"):
         assert (short_cycle / name).stat().st_size > 0, name
+    # the cost lines (from log.txt) against the per-attempt residual log of the run
+    attempts = [json.loads(line) for line in open(short_cycle / "residuals.jsonl")]
+    failed = [len(a["residuals"]) - 1 for a in attempts if not a["newton_converged"]]
+    total = sum(len(a["residuals"]) - 1 for a in attempts)
+    text = (short_cycle / "report.txt").read_text()
+    assert f"failed attempts {len(failed)} ({sum(failed)} Newton iterations)" in text, text
+    assert f"Newton iterations in all {total} (" in text, text
+    shares = re.search(r"wall clock [0-9.]+ s \(rank 0\): (.*)", text).group(1)
+    assert abs(sum(int(v) for v in re.findall(r"(-?\d+)%", shares)) - 100) <= 3, shares
 
 
 @pytest.mark.mpi

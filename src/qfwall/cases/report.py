@@ -16,7 +16,9 @@ Writes into DIR:
 - ``crack_<F>MN.png``: largest principal crack strain and ``eps_xx`` on the web (mean over the
   thickness) at the written step nearest to each ``--loads`` level (fig. 5.17);
 - ``rebar_<F>MN.png``: axial plastic strain of the bars of the front face (fig. 5.20);
-- ``report.txt``: the numbers (peak force, steps, Newton iterations, energies).
+- ``report.txt``: the numbers (peak force, steps, Newton iterations, energies) and, from
+  ``log.txt``, the run's cost (:func:`cost_lines`: wall clock, share of time per phase, failed
+  attempts and the Newton iterations they took).
 
 The force is the ``force`` column if the case defines it, else ``-reaction`` (the sum of the
 x reactions of the clamped face: the applied horizontal force by global equilibrium).
@@ -25,6 +27,7 @@ x reactions of the clamped face: the applied horizontal force by global equilibr
 from __future__ import annotations
 
 import argparse
+import re
 import tomllib
 from pathlib import Path
 
@@ -389,6 +392,41 @@ def summary(c: dict[str, np.ndarray], rows: list[dict]) -> list[str]:
     return lines
 
 
+_HEADER = re.compile(r"qfwall run: (\d+) cells, (\d+) dofs, \d+ points/cell, (\d+) rank")
+_TIMERS = re.compile(r"timers \(s, this rank\): (.*) total ([0-9.]+);")
+_FAILED = re.compile(r"(?:not converged|failed) \(.*?, (\d+) iterations")
+
+
+def cost_lines(folder: Path, c: dict[str, np.ndarray]) -> list[str]:
+    """The run's cost from ``log.txt`` (rank 0's timers; a restarted run appends to the log,
+    its parts are summed): wall clock, share of each phase, failed attempts (cut steps,
+    load-control attempts handed to the monitor) and every Newton iteration done."""
+    log = folder / "log.txt"
+    if not log.exists():
+        return []
+    text = log.read_text()
+    head = _HEADER.findall(text)
+    timers = _TIMERS.findall(text)
+    if not head or not timers:
+        return []
+    phases: dict[str, float] = {}
+    total = 0.0
+    for body, t in timers:
+        vals = body.split()
+        for k, v in zip(vals[::2], vals[1::2], strict=True):
+            phases[k] = phases.get(k, 0.0) + float(v)
+        total += float(t)
+    failed = [int(n) for n in _FAILED.findall(text)]
+    committed = int(c["newton_iterations"].sum())
+    cells, dofs, ranks = head[-1]
+    share = ", ".join(f"{k} {v / total:.0%}" for k, v in phases.items()) if total else ""
+    other = total - sum(phases.values())
+    return [f"run: {cells} cells, {dofs} dofs, {ranks} rank(s), {len(timers)} part(s); wall "
+            f"clock {total:.1f} s (rank 0): {share}, other {other / total:.0%}",
+            f"failed attempts {len(failed)} ({sum(failed)} Newton iterations); Newton "
+            f"iterations in all {committed + sum(failed)} ({committed} in committed steps)"]
+
+
 def peak_lines(fields: dict[int, Path], c: dict[str, np.ndarray], case: dict) -> list[str]:
     """Web stress state (:func:`web_stress_state`) at the written step (``fields``, from
     :func:`written_steps`) nearest the peak force, and at the last written step when the
@@ -454,6 +492,7 @@ def main(args: argparse.Namespace) -> int:
         lines.append(f"{load} MN: step {step} at {1e-6 * F:.3f} MN"
                      + (f", max |rebar plastic strain| {ep:.3g}" if ep is not None else ""))
     lines += peak_lines(fields, c, case)
+    lines += cost_lines(folder, c)
     (folder / "report.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
