@@ -339,3 +339,44 @@ def test_auto_from_best_continues_from_the_best_consistent_iterate():
     common = set(a) & set(b)
     assert len(common) >= 5
     _assert_same_equilibria(a, b, common)
+
+
+
+def _max_gap(residuals: list[float]) -> int:
+    """Longest run of iterations without a new lowest residual."""
+    best, at, gap = np.inf, 0, 0
+    for i, r in enumerate(residuals):
+        if r < best:
+            best, at = r, i
+        gap = max(gap, i - at)
+    return gap
+
+
+def test_patience_cuts_an_attempt_after_its_lowest_residual():
+    """solver.patience = P: an attempt is given up P iterations after its lowest residual;
+    the run is the plain run up to the first attempt that went P iterations without a new
+    lowest residual (here the slow secant steps past the bar's peak), residual for residual."""
+    from qfwall.fem.driver import RunFailed
+
+    runs = {}
+    for p in (0, 6):
+        case = bar_case(FAST + ["solver.tangent=secant", "solver.secant_max_iterations=400",
+                                "solver.rtol=1e-9", "loading.max_steps=12",
+                                "loading.max_damage_increment=0.0", f"solver.patience={p}"])
+        d = build_driver(case, None)
+        runs[p] = _record_attempts(d)
+        try:
+            d.run()
+        except RunFailed:
+            pass
+    plain, cut = runs[0], runs[6]
+    failed = [r for r in cut if not r.converged]
+    assert failed and all(r.reason.startswith("no new lowest residual in 6") for r in failed)
+    for r in failed:
+        assert len(r.residuals) - 1 - int(np.argmin(r.residuals)) == 6
+    first = next(i for i, r in enumerate(cut) if not r.converged)
+    assert first >= 3
+    for a, b in zip(plain[:first], cut[:first], strict=True):
+        assert a.converged and a.residuals == b.residuals and _max_gap(a.residuals) < 6
+    assert _max_gap(plain[first].residuals) >= 6
+    assert cut[first].residuals == plain[first].residuals[:len(cut[first].residuals)]

@@ -220,6 +220,11 @@ SCHEMA = {
                             "the last N iterations predicts the tolerance is not reached within "
                             "secant_max_iterations (checked from iteration 2N; 0 = off)", int,
                             check=non_negative),
+        "patience": Key(0, "give an attempt up (cut) after this many iterations without a new "
+                        "lowest residual of the step (0 = off; auto_from_best: counted again "
+                        "from the switch): the wall's failed attempts reach their lowest "
+                        "residual early and wander for 50-80 iterations", int,
+                        check=non_negative),
         "divergence": Key(1e8, "give a step up (cut) once the residual exceeds this many times "
                           "its first value in the step", float, check=positive),
         "backtrack": Key(0.0, "halve an increment that made the residual grow more than this "
@@ -357,6 +362,7 @@ def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
         secant_refactor_rate=sc["secant_refactor_rate"],
         secant_cholesky=sc["secant_cholesky"], secant_bulk=sc["secant_bulk"],
         stall_window=sc["stall_window"], divergence=sc["divergence"],
+        patience=sc["patience"],
         backtrack=sc["backtrack"], backtrack_steps=sc["backtrack_steps"],
         anderson_restart=sc["anderson_restart"],
         anderson_reset_on_refactor=sc["anderson_reset_on_refactor"]))

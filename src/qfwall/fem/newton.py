@@ -85,6 +85,9 @@ class NewtonOptions:
     #: auto: at the switch to the secant matrix, go back to the consistent phase's iterate
     #: with the lowest residual (the step's start included) when the current one is worse
     auto_from_best: bool = False
+    #: give the attempt up (cut) after this many iterations without a new lowest residual
+    #: (0 = off); with auto_from_best the count restarts at the switch
+    patience: int = 0
 
 
 @dataclass
@@ -233,6 +236,10 @@ class Newton:
                 return StepResult(True, it, lam, res)
             if it == max_it:
                 break
+            if opt.patience and it - best[1] >= opt.patience:
+                return StepResult(False, it, lam, res,
+                                  f"no new lowest residual in {opt.patience} iterations "
+                                  f"(lowest {best[0]:.3g} at iteration {best[1]})")
             w = opt.stall_window
             if secant and w and it >= 2 * w:
                 rate = (rnorm / res[-1 - w]) ** (1.0 / w)
