@@ -144,6 +144,7 @@ def test_short_cycle_energy_balance(short_cycle):
     assert abs(row["external_work"] - row["stored_end"] - dissipated) < 0.01 * row["external_work"]
     # loading branch alone: external work = stored + dissipated within 1 % too
     i_peak = int(np.argmax(c["load_factor"]))
+    assert (row["u9_u10_peak"], row["u9_u10_end"]) == (c["u9_u10"][i_peak], c["u9_u10"][-1])
     from qfwall.cases.report import external_work, internal_work
     W, Wi = external_work(c, 0, i_peak, case), internal_work(c, 0, i_peak)
     assert abs(W - Wi) < 0.01 * W

@@ -7,12 +7,12 @@ Writes into DIR:
   experimental failure load 4.71 MN marked; ``--compare`` overlays other runs (e.g. the three
   formulations, fig. 5.15);
 - ``energy.csv`` / ``energy.png``: per half-cycle (``0 -> peak -> 0``: one *unloading* of the
-  non-alternated history, one *reversal* of the alternated one; figs. 5.19, 5.23) the loop
-  area ``int F d(u9 - u10)`` and the energy dissipated by concrete damage (``w_D_total``),
-  concrete friction (``w_mu_total``) and steel plasticity (``w_steel_dissipation``), plus
-  the external work, the energy balance error (external vs internal work) and the energy
-  stored at the half-cycle's end (:func:`stored_energy`) when the ``[wall]`` observer
-  columns exist;
+  non-alternated history, one *reversal* of the alternated one; figs. 5.19, 5.23) the peak
+  force, u9-u10 at the peak and at the end, the loop area ``int F d(u9 - u10)`` and the
+  energy dissipated by concrete damage (``w_D_total``), concrete friction (``w_mu_total``)
+  and steel plasticity (``w_steel_dissipation``), plus the external work, the energy
+  balance error (external vs internal work) and the energy stored at the half-cycle's end
+  (:func:`stored_energy`) when the ``[wall]`` observer columns exist;
 - ``crack_<F>MN.png``: largest principal crack strain and ``eps_xx`` on the web (mean over the
   thickness) at the written step nearest to each ``--loads`` level (fig. 5.17);
 - ``rebar_<F>MN.png``: axial plastic strain of the bars of the front face (fig. 5.20);
@@ -140,6 +140,7 @@ def energy_table(c: dict[str, np.ndarray], case: dict) -> list[dict]:
         j = i0 + int(np.argmax(np.abs(F[sl])))
         row = {"half_cycle": k + 1, "step_start": int(c["step"][i0]),
                "step_end": int(c["step"][i1]), "peak_force": float(F[j]),
+               "u9_u10_peak": float(u[j]), "u9_u10_end": float(u[i1]),
                "loop_area": trapezoid(F[sl], u[sl])}
         for name, col in MECHANISMS.items():
             row[f"dissipated_{name}"] = float(c[col][i1] - c[col][i0]) if col in c else 0.0
@@ -382,7 +383,8 @@ def summary(c: dict[str, np.ndarray], rows: list[dict]) -> list[str]:
         if k in c:
             lines.append(f"{k} at the end {c[k][-1]:.6g} J")
     for r in rows:
-        s = (f"half-cycle {r['half_cycle']}: peak {1e-6 * r['peak_force']:.3f} MN, loop "
+        s = (f"half-cycle {r['half_cycle']}: peak {1e-6 * r['peak_force']:.3f} MN at u9-u10 "
+             f"{1e3 * r['u9_u10_peak']:.2f} mm (end {1e3 * r['u9_u10_end']:.2f} mm), loop "
              f"{r['loop_area']:.4g} J, damage {r['dissipated_damage']:.4g} J, friction "
              f"{r['dissipated_friction']:.4g} J, steel {r['dissipated_steel']:.4g} J")
         if "balance_error" in r:
