@@ -341,7 +341,6 @@ def test_auto_from_best_continues_from_the_best_consistent_iterate():
     _assert_same_equilibria(a, b, common)
 
 
-
 def _max_gap(residuals: list[float]) -> int:
     """Longest run of iterations without a new lowest residual."""
     best, at, gap = np.inf, 0, 0

@@ -17,8 +17,8 @@ Writes into DIR:
   thickness) at the written step nearest to each ``--loads`` level (fig. 5.17);
 - ``rebar_<F>MN.png``: axial plastic strain of the bars of the front face (fig. 5.20);
 - ``report.txt``: the numbers (peak force, steps, Newton iterations, energies) and, from
-  ``log.txt``, the run's cost (:func:`cost_lines`: wall clock, share of time per phase, failed
-  attempts and the Newton iterations they took).
+  ``log.txt``, the run's cost (:func:`cost_lines`: wall clock, share of time per phase,
+  attempts Newton did not converge and the Newton iterations they took, all iterations).
 
 The force is the ``force`` column if the case defines it, else ``-reaction`` (the sum of the
 x reactions of the clamped face: the applied horizontal force by global equilibrium).
@@ -395,14 +395,15 @@ def summary(c: dict[str, np.ndarray], rows: list[dict]) -> list[str]:
 
 
 _HEADER = re.compile(r"qfwall run: (\d+) cells, (\d+) dofs, \d+ points/cell, (\d+) rank")
-_TIMERS = re.compile(r"timers \(s, this rank\): (.*) total ([0-9.]+);")
-_FAILED = re.compile(r"(?:not converged|failed) \(.*?, (\d+) iterations")
+_TIMERS = re.compile(r"timers \(s, this rank\): (.*) total ([0-9.]+);.*Newton attempts "
+                     r"(\d+) \((\d+) iterations\), not converged (\d+) \((\d+) iterations\)")
 
 
 def cost_lines(folder: Path, c: dict[str, np.ndarray]) -> list[str]:
-    """The run's cost from ``log.txt`` (rank 0's timers; a restarted run appends to the log,
-    its parts are summed): wall clock, share of each phase, failed attempts (cut steps,
-    load-control attempts handed to the monitor) and every Newton iteration done."""
+    """The run's cost from the driver's last line in ``log.txt`` (rank 0's timers and its
+    count of Newton attempts; a restarted run appends to the log, its parts are summed):
+    wall clock of the run loop, share of each phase, attempts Newton did not converge and
+    every Newton iteration done."""
     log = folder / "log.txt"
     if not log.exists():
         return []
@@ -412,21 +413,22 @@ def cost_lines(folder: Path, c: dict[str, np.ndarray]) -> list[str]:
     if not head or not timers:
         return []
     phases: dict[str, float] = {}
-    total = 0.0
-    for body, t in timers:
+    total, n_all, failed = 0.0, 0, [0, 0]
+    for body, t, _, its, n_failed, its_failed in timers:
         vals = body.split()
         for k, v in zip(vals[::2], vals[1::2], strict=True):
             phases[k] = phases.get(k, 0.0) + float(v)
         total += float(t)
-    failed = [int(n) for n in _FAILED.findall(text)]
+        n_all += int(its)
+        failed = [failed[0] + int(n_failed), failed[1] + int(its_failed)]
     committed = int(c["newton_iterations"].sum())
     cells, dofs, ranks = head[-1]
     share = ", ".join(f"{k} {v / total:.0%}" for k, v in phases.items()) if total else ""
     other = total - sum(phases.values())
     return [f"run: {cells} cells, {dofs} dofs, {ranks} rank(s), {len(timers)} part(s); wall "
             f"clock {total:.1f} s (rank 0): {share}, other {other / total:.0%}",
-            f"failed attempts {len(failed)} ({sum(failed)} Newton iterations); Newton "
-            f"iterations in all {committed + sum(failed)} ({committed} in committed steps)"]
+            f"failed attempts {failed[0]} ({failed[1]} Newton iterations); Newton "
+            f"iterations in all {n_all} ({committed} in committed steps)"]
 
 
 def peak_lines(fields: dict[int, Path], c: dict[str, np.ndarray], case: dict) -> list[str]:

@@ -100,6 +100,9 @@ class Driver:
         self.s = 1.0  # sign of d(monitor)/d(lambda) on loading branches (load-level targets)
         self.rows: list[dict] = []
         self.cuts_total = 0
+        #: every Newton attempt (all go through :meth:`_step`): [attempts, iterations] in
+        #: all and of those Newton did not converge (logged at the end of the run)
+        self.attempts = {"all": [0, 0], "failed": [0, 0]}
         if loading.get("predictor", "none") not in ("none", "secant"):
             raise ValueError(f"loading.predictor = {loading['predictor']!r}: valid are none, "
                              "secant")
@@ -153,6 +156,9 @@ class Driver:
                     lam = lam_n + beta * (lam_n - lam_p)
                 self.predicted += 1
         res = self.newton.step(lam, control)
+        for key in ("all",) if res.converged else ("all", "failed"):
+            self.attempts[key][0] += 1
+            self.attempts[key][1] += res.iterations
         if self._res_file is not None:
             self._res_file.write(json.dumps({
                 "step": self._step_no, "control": "load" if control is None else "monitor",
@@ -352,7 +358,9 @@ class Driver:
             total = time.perf_counter() - t_run
             self.log("timers (s, this rank): " + " ".join(f"{k} {t[k]:.3f}" for k in PHASES)
                      + f" total {total:.3f}; steps {step}, cuts {self.cuts_total}"
-                     + (f", limit points {len(self.limit_points)}" if self.load_targets else ""))
+                     + (f", limit points {len(self.limit_points)}" if self.load_targets else "")
+                     + "; Newton attempts {} ({} iterations), not converged {} ({} iterations)"
+                     .format(*self.attempts["all"], *self.attempts["failed"]))
             self.timers = {**t, "total": total}
         return self.rows
 
