@@ -379,3 +379,46 @@ def test_patience_cuts_an_attempt_after_its_lowest_residual():
         assert a.converged and a.residuals == b.residuals and _max_gap(a.residuals) < 6
     assert _max_gap(plain[first].residuals) >= 6
     assert cut[first].residuals == plain[first].residuals[:len(cut[first].residuals)]
+
+
+def test_floor_acceptance_ends_an_attempt_at_its_best_iterate():
+    """solver.floor_factor / floor_window: an attempt that goes W iterations without a new
+    lowest ||R|| / tol (or fails otherwise) within F x tol ends converged at that iterate:
+    its state and residual are evaluated again and equal the recorded ones, the accepted
+    ratio is at most F, and the run equals the plain one up to the first such attempt."""
+    from qfwall.fem.driver import RunFailed
+
+    runs = {}
+    for f in (0, 1e9):
+        case = bar_case(FAST + ["solver.tangent=secant", "solver.secant_max_iterations=400",
+                                "solver.rtol=1e-9", "loading.max_steps=12",
+                                "loading.max_damage_increment=0.0", f"solver.floor_factor={f}",
+                                "solver.floor_window=6"])
+        d = build_driver(case, None)
+        runs[f] = _record_attempts(d)
+        try:
+            d.run()
+        except RunFailed:
+            pass
+        if f:
+            assert d.newton.floor_accepts == sum(r.floor > 0 for r in runs[f])
+    plain, floor = runs[0], runs[1e9]
+    accepted = [r for r in floor if r.floor > 0]
+    assert accepted and all(r.converged and r.reason.startswith("accepted at the floor")
+                            for r in accepted)
+    for r in accepted:
+        assert r.floor <= 1e9 and r.iterations == len(r.residuals) - 1
+        assert r.floor_residual == pytest.approx(r.residuals[r.floor_at], rel=1e-10)
+        assert r.floor_at >= 1  # an iterate after a solve, not the step's start
+        if "stagnated" in r.reason:
+            assert r.iterations - r.floor_at == 6
+    first = next(i for i, r in enumerate(floor) if r.floor > 0)
+    assert first >= 3
+    for a, b in zip(plain[:first], floor[:first], strict=True):
+        assert a.residuals == b.residuals
+    assert floor[first].residuals == plain[first].residuals[:len(floor[first].residuals)]
+
+
+def test_floor_factor_must_exceed_one():
+    with pytest.raises(ValueError, match="floor_factor.*0.5.*> 1"):
+        build_driver(bar_case(FAST + ["solver.floor_factor=0.5"]), None)

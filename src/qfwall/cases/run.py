@@ -30,6 +30,12 @@ from qfwall.cases.config import (
     resolve,
 )
 
+
+def _floor_factor(x: float) -> str | None:
+    """solver.floor_factor: 0 (off) or a factor above 1 on the tolerance."""
+    return None if x == 0.0 or x > 1.0 else "must be 0 (off) or > 1"
+
+
 MATERIAL = {
     "regions": Key([], "mesh regions of this material; [] = every cell no other material "
                    "claims", list),
@@ -225,6 +231,15 @@ SCHEMA = {
                         "from the switch): the wall's failed attempts reach their lowest "
                         "residual early and wander for 50-80 iterations", int,
                         check=non_negative),
+        "floor_factor": Key(0.0, "floor acceptance (0 = off, else > 1): an attempt that "
+                            "stagnates (floor_window iterations without a new lowest "
+                            "||R|| / tol), reaches its cap, runs out of patience or diverges is "
+                            "accepted at its iterate of lowest ||R|| / tol when that is at most "
+                            "this factor (the wall's failed attempts hover at 1-1.5 x tol for "
+                            "50-80 iterations)", float, check=_floor_factor),
+        "floor_window": Key(10, "floor acceptance: iterations without a new lowest ||R|| / tol "
+                            "before an attempt within floor_factor x tol ends accepted", int,
+                            check=positive),
         "divergence": Key(1e8, "give a step up (cut) once the residual exceeds this many times "
                           "its first value in the step", float, check=positive),
         "backtrack": Key(0.0, "halve an increment that made the residual grow more than this "
@@ -362,7 +377,8 @@ def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
         secant_refactor_rate=sc["secant_refactor_rate"],
         secant_cholesky=sc["secant_cholesky"], secant_bulk=sc["secant_bulk"],
         stall_window=sc["stall_window"], divergence=sc["divergence"],
-        patience=sc["patience"],
+        patience=sc["patience"], floor_factor=sc["floor_factor"],
+        floor_window=sc["floor_window"],
         backtrack=sc["backtrack"], backtrack_steps=sc["backtrack_steps"],
         anderson_restart=sc["anderson_restart"],
         anderson_reset_on_refactor=sc["anderson_reset_on_refactor"]))

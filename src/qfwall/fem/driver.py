@@ -156,6 +156,8 @@ class Driver:
                     lam = lam_n + beta * (lam_n - lam_p)
                 self.predicted += 1
         res = self.newton.step(lam, control)
+        if res.converged and res.floor:
+            self.log(f"step {self._step_no}: {res.reason}")
         for key in ("all",) if res.converged else ("all", "failed"):
             self.attempts[key][0] += 1
             self.attempts[key][1] += res.iterations
@@ -361,6 +363,8 @@ class Driver:
                      + (f", limit points {len(self.limit_points)}" if self.load_targets else "")
                      + "; Newton attempts {} ({} iterations), not converged {} ({} iterations)"
                      .format(*self.attempts["all"], *self.attempts["failed"]))
+            if self.newton.opt.floor_factor:
+                self.log(f"attempts accepted at the residual floor: {self.newton.floor_accepts}")
             self.timers = {**t, "total": total}
         return self.rows
 

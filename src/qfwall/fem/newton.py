@@ -88,6 +88,12 @@ class NewtonOptions:
     #: give the attempt up (cut) after this many iterations without a new lowest residual
     #: (0 = off); with auto_from_best the count restarts at the switch
     patience: int = 0
+    #: floor acceptance (0 = off; else > 1): an attempt that stagnates (``floor_window``
+    #: iterations without a new lowest ``||R|| / tol``), reaches the cap, runs out of
+    #: patience or diverges is accepted at its iterate of lowest ``||R|| / tol`` (after a
+    #: solve) when that ratio is at most this factor
+    floor_factor: float = 0.0
+    floor_window: int = 10
 
 
 @dataclass
@@ -106,6 +112,11 @@ class StepResult:
     lam: float
     residuals: list[float] = field(default_factory=list)
     reason: str = ""
+    #: converged by floor acceptance: the accepted ``||R|| / tol`` (0: the tolerance held),
+    #: the iteration of that iterate and its residual norm evaluated again
+    floor: float = 0.0
+    floor_at: int = -1
+    floor_residual: float = 0.0
 
 
 class Newton:
@@ -126,6 +137,8 @@ class Newton:
         self.accel_dropped = 0
         #: halvings of an increment by ``backtrack`` (all steps)
         self.backtracks = 0
+        #: attempts accepted at the residual floor (``floor_factor``)
+        self.floor_accepts = 0
 
     def _update_state(self) -> int:
         failed = self.sys.q.update()
@@ -166,7 +179,16 @@ class Newton:
         factored_at = None  # iteration of the last secant factorisation still usable
         solves = 0  # linear solves since the step's start or the auto restart
         last_inc = None  # (increment, d lambda) of the last iteration, for backtracking
+        # floor acceptance: (||R|| / tol, iteration, fields, lambda) of the best iterate
+        floor = (np.inf, 0, None, lam)
         it = -1
+
+        def floor_end(result: StepResult) -> StepResult:
+            """``result`` (a failure), or the accepted floor iterate when good enough."""
+            if not (opt.floor_factor and floor[0] <= opt.floor_factor):
+                return result
+            return self._accept_floor(floor, res, result)
+
         while it < max_it:
             it += 1
             s.q.tangent = "secant" if secant else "consistent"
@@ -221,9 +243,9 @@ class Newton:
             if not np.isfinite(rnorm):
                 return StepResult(False, it, lam, res, "non-finite residual")
             if bad:
-                return StepResult(False, it, lam, res,
-                                  f"diverged (residual {rnorm:.3g} > {opt.divergence:g} x the "
-                                  "first ones)")
+                return floor_end(StepResult(False, it, lam, res,
+                                            f"diverged (residual {rnorm:.3g} > "
+                                            f"{opt.divergence:g} x the first ones)"))
             xD = s.bc_increment(lam)
             # at least one solve per step (and since an auto restart): a load increment
             # below the tolerance is still applied (no drift of lambda away from the
@@ -234,12 +256,18 @@ class Newton:
                 self.last_residual = r.copy()
                 self.history.append(res)
                 return StepResult(True, it, lam, res)
+            if opt.floor_factor and solves > 0 and rnorm / tol < floor[0]:
+                floor = (rnorm / tol, it, [f.x.array.copy() for f in s.fields], lam)
+            if opt.floor_factor and floor[0] <= opt.floor_factor \
+                    and it - floor[1] >= opt.floor_window:
+                return self._accept_floor(floor, res, None)
             if it == max_it:
                 break
             if opt.patience and it - best[1] >= opt.patience:
-                return StepResult(False, it, lam, res,
-                                  f"no new lowest residual in {opt.patience} iterations "
-                                  f"(lowest {best[0]:.3g} at iteration {best[1]})")
+                return floor_end(StepResult(False, it, lam, res,
+                                            f"no new lowest residual in {opt.patience} "
+                                            f"iterations (lowest {best[0]:.3g} at iteration "
+                                            f"{best[1]})"))
             w = opt.stall_window
             if secant and w and it >= 2 * w:
                 rate = (rnorm / res[-1 - w]) ** (1.0 / w)
@@ -319,7 +347,33 @@ class Newton:
                 if opt.backtrack:
                     last_inc = (du.copy(), dlam)
         s.q.tangent = "consistent"
-        return StepResult(False, it, lam, res, "maximum Newton iterations")
+        return floor_end(StepResult(False, it, lam, res, "maximum Newton iterations"))
+
+    def _accept_floor(self, floor: tuple, res: list[float],
+                      failure: StepResult | None) -> StepResult:
+        """Go back to the attempt's iterate of lowest ``||R|| / tol`` and accept it
+        (``NewtonOptions.floor_factor``). Its state and residual are evaluated again (the
+        driver commits the kernel's trial state);
+        ``failure`` is what the attempt would otherwise have returned (None: it
+        stagnated)."""
+        s = self.sys
+        ratio, k, fields, lam = floor
+        for f, a in zip(s.fields, fields, strict=True):
+            f.x.array[:] = a
+        s.q.tangent = "consistent"
+        if self._update_state():
+            return failure or StepResult(False, len(res) - 1, lam, res,
+                                         "material kernel failed at some points")
+        R = s.residual(lam)
+        rnorm = s.norm(R.array_r[s.free_mask()])
+        self.last_residual = R.array_r.copy()
+        self.history.append(res)
+        self.floor_accepts += 1
+        why = f"stagnated for {self.opt.floor_window} iterations" if failure is None \
+            else failure.reason
+        return StepResult(True, len(res) - 1, lam, res,
+                          f"accepted at the floor: ||R|| = {ratio:.3g} x tol at iteration {k} "
+                          f"({why})", floor=ratio, floor_at=k, floor_residual=rnorm)
 
     def _u_sys(self) -> np.ndarray:
         """Owned values of all unknowns in system (owned) order."""
