@@ -162,6 +162,9 @@ def test_report_writes_figures(short_cycle):
     text = (short_cycle / "report.txt").read_text()
     assert f"failed attempts {len(failed)} ({sum(failed)} Newton iterations)" in text, text
     assert f"Newton iterations in all {total} (" in text, text
+    n_f, n_b = map(int, re.search(r"linear solver \(rank 0\): (\d+) factorisations .*, (\d+) "
+                                  r"back-substitutions", text).groups())
+    assert 0 < n_f <= n_b and n_f <= total + len(attempts), (n_f, n_b, total)
     shares = re.search(r"wall clock [0-9.]+ s \(rank 0\): (.*)", text).group(1)
     assert abs(sum(int(v) for v in re.findall(r"(-?\d+)%", shares)) - 100) <= 3, shares
 

@@ -397,6 +397,9 @@ def summary(c: dict[str, np.ndarray], rows: list[dict]) -> list[str]:
 _HEADER = re.compile(r"qfwall run: (\d+) cells, (\d+) dofs, \d+ points/cell, (\d+) rank")
 _TIMERS = re.compile(r"timers \(s, this rank\): (.*) total ([0-9.]+);.*Newton attempts "
                      r"(\d+) \((\d+) iterations\), not converged (\d+) \((\d+) iterations\)")
+_LINSOLVE = re.compile(r"linear solver \(this rank\): (\d+) factorisations \(([0-9.]+) s\), "
+                       r"(\d+) back-substitutions \(([0-9.]+) s\)")
+_FLOOR = re.compile(r"attempts accepted at the residual floor: (\d+)")
 
 
 def cost_lines(folder: Path, c: dict[str, np.ndarray]) -> list[str]:
@@ -425,10 +428,21 @@ def cost_lines(folder: Path, c: dict[str, np.ndarray]) -> list[str]:
     cells, dofs, ranks = head[-1]
     share = ", ".join(f"{k} {v / total:.0%}" for k, v in phases.items()) if total else ""
     other = total - sum(phases.values())
-    return [f"run: {cells} cells, {dofs} dofs, {ranks} rank(s), {len(timers)} part(s); wall "
-            f"clock {total:.1f} s (rank 0): {share}, other {other / total:.0%}",
-            f"failed attempts {failed[0]} ({failed[1]} Newton iterations); Newton "
-            f"iterations in all {n_all} ({committed} in committed steps)"]
+    lines = [f"run: {cells} cells, {dofs} dofs, {ranks} rank(s), {len(timers)} part(s); wall "
+             f"clock {total:.1f} s (rank 0): {share}, other {other / total:.0%}",
+             f"failed attempts {failed[0]} ({failed[1]} Newton iterations); Newton "
+             f"iterations in all {n_all} ({committed} in committed steps)"]
+    lin = _LINSOLVE.findall(text)
+    if len(lin) == len(timers):  # (older logs lack the line)
+        n_f, t_f, n_b, t_b = (sum(float(x[i]) for x in lin) for i in range(4))
+        lines.append(f"linear solver (rank 0): {n_f:.0f} factorisations ({t_f:.1f} s, "
+                     f"{t_f / max(n_f, 1):.3f} s each), {n_b:.0f} back-substitutions "
+                     f"({t_b:.1f} s)")
+    floor = _FLOOR.findall(text)
+    if floor:
+        lines.append(f"attempts accepted at the residual floor (solver.floor_factor): "
+                     f"{sum(int(x) for x in floor)}")
+    return lines
 
 
 def peak_lines(fields: dict[int, Path], c: dict[str, np.ndarray], case: dict) -> list[str]:

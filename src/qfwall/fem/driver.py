@@ -363,6 +363,10 @@ class Driver:
                      + (f", limit points {len(self.limit_points)}" if self.load_targets else "")
                      + "; Newton attempts {} ({} iterations), not converged {} ({} iterations)"
                      .format(*self.attempts["all"], *self.attempts["failed"]))
+            ls = self.newton.solver
+            self.log(f"linear solver (this rank): {ls.counts['setups']} factorisations "
+                     f"({ls.times['setup']:.3f} s), {ls.counts['backsolves']} back-substitutions "
+                     f"({ls.times['backsolve']:.3f} s)")
             if self.newton.opt.floor_factor:
                 self.log(f"attempts accepted at the residual floor: {self.newton.floor_accepts}")
             self.timers = {**t, "total": total}
