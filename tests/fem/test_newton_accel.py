@@ -422,3 +422,38 @@ def test_floor_acceptance_ends_an_attempt_at_its_best_iterate():
 def test_floor_factor_must_exceed_one():
     with pytest.raises(ValueError, match="floor_factor.*0.5.*> 1"):
         build_driver(bar_case(FAST + ["solver.floor_factor=0.5"]), None)
+
+
+def test_secant_memory_skips_only_a_wasted_consistent_phase():
+    """solver.secant_memory: after an attempt whose consistent phase only made the iterate
+    worse (auto_from_best went back to the step's start), the next attempt starts with the
+    secant matrix. Where the plain auto run wasted its consistent phase too, that attempt
+    is the plain one without it, residual for residual (the re-evaluated start and the
+    secant iterates); the run is the plain one up to the first skip, and the equilibria are
+    those of the consistent Newton."""
+    sets = INDIRECT + ["loading.history=[0.0, 4e-5]", "loading.max_damage_increment=0.0"]
+    ref = build_driver(_force_bar(sets + ["solver.tangent=consistent"]), None)
+    ref.run()
+    runs, drivers = {}, {}
+    for n in (0, 1000):
+        d = build_driver(_force_bar(sets + ["solver.tangent=auto", "solver.auto_switch=1",
+                                            "solver.auto_from_best=true",
+                                            f"solver.secant_memory={n}"]), None)
+        runs[n] = _record_attempts(d)
+        d.run()
+        drivers[n] = d
+    plain, mem = runs[0], runs[1000]
+    wasted = [r.switched and int(np.argmin(r.residuals[:3])) == 0 for r in plain]
+    first = wasted.index(True) + 1  # the first attempt that may skip
+    assert drivers[1000].newton.secant_first > 0 and drivers[0].newton.secant_first == 0
+    for a, b in zip(plain[:first], mem[:first], strict=True):
+        assert a.residuals == b.residuals
+    a, b = plain[first], mem[first]
+    assert not b.switched  # secant from its start
+    assert wasted[first]  # (this bar: a run of wasted consistent phases)
+    k = a.residuals.index(a.residuals[0], 1)  # the start, evaluated again at the switch
+    assert b.residuals[0] == a.residuals[0]
+    np.testing.assert_allclose(b.residuals[1:], a.residuals[k + 1:], rtol=1e-12)
+    common = set(_curve(ref, "control")) & set(_curve(drivers[1000], "control"))
+    assert len(common) >= 5
+    _assert_same_equilibria(_curve(ref, "control"), _curve(drivers[1000], "control"), common)

@@ -400,6 +400,7 @@ _TIMERS = re.compile(r"timers \(s, this rank\): (.*) total ([0-9.]+);.*Newton at
 _LINSOLVE = re.compile(r"linear solver \(this rank\): (\d+) factorisations \(([0-9.]+) s\), "
                        r"(\d+) back-substitutions \(([0-9.]+) s\)")
 _FLOOR = re.compile(r"attempts accepted at the residual floor: (\d+)")
+_MEMORY = re.compile(r"attempts started with the secant matrix \(solver.secant_memory\): (\d+)")
 
 
 def cost_lines(folder: Path, c: dict[str, np.ndarray]) -> list[str]:
@@ -442,6 +443,10 @@ def cost_lines(folder: Path, c: dict[str, np.ndarray]) -> list[str]:
     if floor:
         lines.append(f"attempts accepted at the residual floor (solver.floor_factor): "
                      f"{sum(int(x) for x in floor)}")
+    memory = _MEMORY.findall(text)
+    if memory:
+        lines.append(f"attempts started with the secant matrix (solver.secant_memory): "
+                     f"{sum(int(x) for x in memory)}")
     return lines
 
 

@@ -240,6 +240,11 @@ SCHEMA = {
         "floor_window": Key(10, "floor acceptance: iterations without a new lowest ||R|| / tol "
                             "before an attempt within floor_factor x tol ends accepted", int,
                             check=positive),
+        "secant_memory": Key(0, "tangent auto: after an attempt whose consistent phase was "
+                             "wasted (its best iterate was the step's start, or it ran away), "
+                             "start up to N following attempts with the secant matrix directly "
+                             "(no LU factorisations of the consistent tangent); 0 = off", int,
+                             check=non_negative),
         "divergence": Key(1e8, "give a step up (cut) once the residual exceeds this many times "
                           "its first value in the step", float, check=positive),
         "backtrack": Key(0.0, "halve an increment that made the residual grow more than this "
@@ -378,7 +383,7 @@ def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
         secant_cholesky=sc["secant_cholesky"], secant_bulk=sc["secant_bulk"],
         stall_window=sc["stall_window"], divergence=sc["divergence"],
         patience=sc["patience"], floor_factor=sc["floor_factor"],
-        floor_window=sc["floor_window"],
+        floor_window=sc["floor_window"], secant_memory=sc["secant_memory"],
         backtrack=sc["backtrack"], backtrack_steps=sc["backtrack_steps"],
         anderson_restart=sc["anderson_restart"],
         anderson_reset_on_refactor=sc["anderson_reset_on_refactor"]))

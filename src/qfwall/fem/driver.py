@@ -369,6 +369,9 @@ class Driver:
                      f"({ls.times['backsolve']:.3f} s)")
             if self.newton.opt.floor_factor:
                 self.log(f"attempts accepted at the residual floor: {self.newton.floor_accepts}")
+            if self.newton.opt.secant_memory:
+                self.log(f"attempts started with the secant matrix (solver.secant_memory): "
+                         f"{self.newton.secant_first}")
             self.timers = {**t, "total": total}
         return self.rows
 

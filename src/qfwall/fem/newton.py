@@ -94,6 +94,10 @@ class NewtonOptions:
     #: solve) when that ratio is at most this factor
     floor_factor: float = 0.0
     floor_window: int = 10
+    #: auto: after an attempt whose consistent phase was wasted (its best iterate was the
+    #: step's start, or it ran away), start up to this many following attempts with the
+    #: secant matrix directly (0 = off); an attempt that uses auto again re-arms it
+    secant_memory: int = 0
 
 
 @dataclass
@@ -139,6 +143,10 @@ class Newton:
         self.backtracks = 0
         #: attempts accepted at the residual floor (``floor_factor``)
         self.floor_accepts = 0
+        #: secant_memory: attempts still to start with the secant matrix, and how many did
+        self._memory = 0
+        self.secant_first = 0
+        self._wasted = False
 
     def _update_state(self) -> int:
         failed = self.sys.q.update()
@@ -149,7 +157,25 @@ class Newton:
 
     def step(self, lam: float, control: Control | None = None) -> StepResult:
         """Solve one step: load factor ``lam`` (load control) or the control target
-        (``control``; ``lam`` is then the starting load factor)."""
+        (``control``; ``lam`` is then the starting load factor).
+
+        ``secant_memory = N`` (tangent auto): the consistent phase costs an LU factorisation
+        per iteration, and on the wall it comes in runs of attempts where it only made the
+        iterate worse (auto_from_best then restarts the secant iteration from the step's
+        start, exactly what a secant-only attempt does). After such an attempt the next
+        ones, at most N, skip it; the attempt after them tries auto again."""
+        opt = self.opt
+        first = opt.tangent == "auto" and opt.secant_memory > 0 and self._memory > 0
+        self._wasted = False
+        res = self._step(lam, control, first)
+        if first:
+            self._memory -= 1
+            self.secant_first += 1
+        elif opt.secant_memory:
+            self._memory = opt.secant_memory if self._wasted else 0
+        return res
+
+    def _step(self, lam: float, control: Control | None, secant_first: bool) -> StepResult:
         s, opt = self.sys, self.opt
         free = s.free_mask()
         res: list[float] = []
@@ -167,14 +193,16 @@ class Newton:
         if opt.acceleration == "anderson":
             accel = Anderson(opt.anderson_depth, self.comm, np.append(free, False))
         best = (np.inf, 0)  # lowest residual norm of the step and its iteration
-        secant = opt.tangent == "secant"
+        secant = opt.tangent == "secant" or secant_first
         max_it = opt.secant_max_iterations if secant else opt.max_iterations
         stalls = 0
         self.switched = False
-        #: iteration of the switch to the secant matrix in the last step (None: no switch)
-        self.switched_at: int | None = None
+        #: iteration of the switch to the secant matrix in the last step (None: no switch;
+        #: 0: secant from the start, secant_memory)
+        self.switched_at: int | None = 0 if secant_first else None
         # the step's start, for a runaway consistent phase (auto only: no copy otherwise)
-        start = [f.x.array.copy() for f in s.fields] if opt.tangent == "auto" else None
+        start = [f.x.array.copy() for f in s.fields] \
+            if opt.tangent == "auto" and not secant_first else None
         lam_start = lam
         factored_at = None  # iteration of the last secant factorisation still usable
         solves = 0  # linear solves since the step's start or the auto restart
@@ -235,6 +263,7 @@ class Newton:
                     f.x.array[:] = a
                 lam = lam_start
                 solves = 0  # the start is the last equilibrium: not a solution of this step
+                self._wasted = True
                 secant, self.switched = True, True
                 self.switched_at = it
                 max_it = max(max_it, it + opt.secant_max_iterations)
@@ -278,6 +307,7 @@ class Newton:
                 secant, self.switched = True, True
                 self.switched_at = it
                 max_it = max(max_it, it + opt.secant_max_iterations)
+                self._wasted = best[1] == 0
                 if opt.auto_from_best and best[1] != it:
                     # the consistent iterates made it worse: secant from the best of them
                     # (the next pass evaluates the state and residual there)
