@@ -168,7 +168,11 @@ def _label(case: dict, folder: Path) -> str:
     web = case.get("materials", {}).get("web", {})
     parts = [folder.name, web.get("formulation", ""), case.get("rebar", {}).get("element", ""),
              f"h={case.get('mesh', {}).get('size', '')}"]
-    return " ".join(str(p) for p in parts if p)
+    out: list[str] = []
+    for p in parts:  # (a folder named after its formulation: once)
+        if p and str(p) not in out:
+            out.append(str(p))
+    return " ".join(out)
 
 
 def plot_force(runs: list[tuple[Path, dict, dict]], png: Path) -> None:
@@ -178,7 +182,9 @@ def plot_force(runs: list[tuple[Path, dict, dict]], png: Path) -> None:
     for folder, c, case in runs:
         ax.plot(1e3 * c["u9_u10"], 1e-6 * force_of(c), "-", lw=1.2, label=_label(case, folder))
     ax.axhline(1e-6 * FAILURE_LOAD, color="k", ls="--", lw=0.8)
-    ax.axhline(-1e-6 * FAILURE_LOAD, color="k", ls="--", lw=0.8)
+    if any(force_of(c).min() < -0.05 * np.abs(force_of(c)).max() for _, c, _ in runs):
+        # (alternated: both jacks)
+        ax.axhline(-1e-6 * FAILURE_LOAD, color="k", ls="--", lw=0.8)
     ax.text(ax.get_xlim()[0], 1e-6 * FAILURE_LOAD, " experimental failure 4.71 MN",
             va="bottom", fontsize=8)
     ax.set_xlabel("u9 - u10 (mm)")
