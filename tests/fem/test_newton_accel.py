@@ -351,24 +351,28 @@ def _max_gap(residuals: list[float]) -> int:
     return gap
 
 
+def _slow_secant_steps(options: list[str]) -> tuple[list, object]:
+    """Every Newton attempt (and the driver) of the bar's first 12 steps with the plain
+    secant iteration to rtol 1e-9 (slow, with plateaus, past the peak) and ``options``; a
+    run that ends cut (RunFailed) is kept as far as it went."""
+    from qfwall.fem.driver import RunFailed
+
+    d = build_driver(bar_case(FAST + ["solver.tangent=secant", "solver.secant_max_iterations=400",
+                                      "solver.rtol=1e-9", "loading.max_steps=12",
+                                      "loading.max_damage_increment=0.0", *options]), None)
+    attempts = _record_attempts(d)
+    try:
+        d.run()
+    except RunFailed:
+        pass
+    return attempts, d
+
+
 def test_patience_cuts_an_attempt_after_its_lowest_residual():
     """solver.patience = P: an attempt is given up P iterations after its lowest residual;
     the run is the plain run up to the first attempt that went P iterations without a new
     lowest residual (here the slow secant steps past the bar's peak), residual for residual."""
-    from qfwall.fem.driver import RunFailed
-
-    runs = {}
-    for p in (0, 6):
-        case = bar_case(FAST + ["solver.tangent=secant", "solver.secant_max_iterations=400",
-                                "solver.rtol=1e-9", "loading.max_steps=12",
-                                "loading.max_damage_increment=0.0", f"solver.patience={p}"])
-        d = build_driver(case, None)
-        runs[p] = _record_attempts(d)
-        try:
-            d.run()
-        except RunFailed:
-            pass
-    plain, cut = runs[0], runs[6]
+    plain, cut = (_slow_secant_steps([f"solver.patience={p}"])[0] for p in (0, 6))
     failed = [r for r in cut if not r.converged]
     assert failed and all(r.reason.startswith("no new lowest residual in 6") for r in failed)
     for r in failed:
@@ -386,23 +390,9 @@ def test_floor_acceptance_ends_an_attempt_at_its_best_iterate():
     lowest ||R|| / tol (or fails otherwise) within F x tol ends converged at that iterate:
     its state and residual are evaluated again and equal the recorded ones, the accepted
     ratio is at most F, and the run equals the plain one up to the first such attempt."""
-    from qfwall.fem.driver import RunFailed
-
-    runs = {}
-    for f in (0, 1e9):
-        case = bar_case(FAST + ["solver.tangent=secant", "solver.secant_max_iterations=400",
-                                "solver.rtol=1e-9", "loading.max_steps=12",
-                                "loading.max_damage_increment=0.0", f"solver.floor_factor={f}",
-                                "solver.floor_window=6"])
-        d = build_driver(case, None)
-        runs[f] = _record_attempts(d)
-        try:
-            d.run()
-        except RunFailed:
-            pass
-        if f:
-            assert d.newton.floor_accepts == sum(r.floor > 0 for r in runs[f])
-    plain, floor = runs[0], runs[1e9]
+    plain, _ = _slow_secant_steps(["solver.floor_factor=0"])
+    floor, d = _slow_secant_steps(["solver.floor_factor=1e9", "solver.floor_window=6"])
+    assert d.newton.floor_accepts == sum(r.floor > 0 for r in floor)
     accepted = [r for r in floor if r.floor > 0]
     assert accepted and all(r.converged and r.reason.startswith("accepted at the floor")
                             for r in accepted)

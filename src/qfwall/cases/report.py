@@ -445,14 +445,13 @@ def cost_lines(folder: Path, c: dict[str, np.ndarray]) -> list[str]:
         lines.append(f"linear solver (rank 0): {n_f:.0f} factorisations ({t_f:.1f} s, "
                      f"{t_f / max(n_f, 1):.3f} s each), {n_b:.0f} back-substitutions "
                      f"({t_b:.1f} s)")
-    floor = _FLOOR.findall(text)
-    if floor:
-        lines.append(f"attempts accepted at the residual floor (solver.floor_factor): "
-                     f"{sum(int(x) for x in floor)}")
-    memory = _MEMORY.findall(text)
-    if memory:
-        lines.append(f"attempts started with the secant matrix (solver.secant_memory): "
-                     f"{sum(int(x) for x in memory)}")
+    for pattern, label in ((_FLOOR, "attempts accepted at the residual floor "
+                                     "(solver.floor_factor)"),
+                           (_MEMORY, "attempts started with the secant matrix "
+                                     "(solver.secant_memory)")):
+        found = pattern.findall(text)
+        if found:  # (only logged with the option on)
+            lines.append(f"{label}: {sum(int(x) for x in found)}")
     return lines
 
 
