@@ -188,8 +188,18 @@ SCHEMA = {
         "tangent": Key("consistent", "Newton matrix: consistent (the law's tangent, quadratic); "
                        "secant ((1 - D + theta D) C at damaged points: fixed point, linear but "
                        "robust under force control); auto (consistent, then secant within the "
-                       "step after `auto_switch` non-decreasing residuals)", str,
-                       choices=("consistent", "secant", "auto")),
+                       "step after `auto_switch` non-decreasing residuals); implex (IMPL-EX, "
+                       "Oliver et al. 2008: damage, closure and friction return extrapolated from "
+                       "the last steps, so each step is a linear problem, then the law's implicit "
+                       "update at its solution; error of the order of the load increment, no "
+                       "convergence failure; needs loading.control = 'load')", str,
+                       choices=("consistent", "secant", "auto", "implex")),
+        "implex_rho_max": Key(0.0, "implex: largest ratio rho of a step's to the last step's "
+                              "load increment in the extrapolation D~ = D_n + rho (D_n - "
+                              "D_{n-1}), also of the friction return factor (<= 4; 0 across a "
+                              "reversal); 0 = the damage and closure of the last commit (lagged "
+                              "by one step), no friction return in the extrapolated stress",
+                              float, check=in_range(0.0, 4.0)),
         "auto_switch": Key(2, "auto: successive non-decreasing residuals before the switch",
                            int, check=positive),
         "auto_from_best": Key(False, "auto: at the switch, continue with the secant matrix from "
@@ -312,6 +322,11 @@ def resolve_case(data: dict) -> dict:
     out["mesh"] = resolve({**mesh, "kind": kind}, MESH_BUILDERS[kind][0], "mesh")
     for k, v in extra.items():
         out[k] = resolve(v, couplings[k][0], k)
+    if out["solver"]["tangent"] == "implex" and out["loading"]["control"] != "load":
+        raise CaseError(f"solver.tangent = 'implex' with loading.control = "
+                        f"{out['loading']['control']!r}: IMPL-EX extrapolates from the load "
+                        "factor's increments; use loading.control = 'load' (the steps never "
+                        "fail to converge, so no indirect control is needed before a peak)")
     return out
 
 
@@ -384,7 +399,8 @@ def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
         stall_window=sc["stall_window"], divergence=sc["divergence"],
         patience=sc["patience"], floor_factor=sc["floor_factor"],
         floor_window=sc["floor_window"], secant_memory=sc["secant_memory"],
-        backtrack=sc["backtrack"], backtrack_steps=sc["backtrack_steps"],
+        implex_rho_max=sc["implex_rho_max"], backtrack=sc["backtrack"],
+        backtrack_steps=sc["backtrack_steps"],
         anderson_restart=sc["anderson_restart"],
         anderson_reset_on_refactor=sc["anderson_reset_on_refactor"]))
     log(f"qfwall run: {ncells} cells, {problem.V.dofmap.index_map.size_global * tdim} dofs, "

@@ -45,8 +45,9 @@ class NewtonOptions:
     max_iterations: int = 25
     line_search: bool = False
     line_search_steps: int = 5
-    #: "consistent", "secant" or "auto" (consistent, then secant within the step after
-    #: ``auto_switch`` successive non-decreasing residuals)
+    #: "consistent", "secant", "auto" (consistent, then secant within the step after
+    #: ``auto_switch`` successive non-decreasing residuals) or "implex" (the IMPL-EX stress
+    #: of :mod:`qfwall.material.implex`: a linear problem per step, load control only)
     tangent: str = "consistent"
     auto_switch: int = 2
     #: iteration cap once the secant matrix is used (linear convergence)
@@ -98,6 +99,9 @@ class NewtonOptions:
     #: step's start, or it ran away), start up to this many following attempts with the
     #: secant matrix directly (0 = off); an attempt that uses auto again re-arms it
     secant_memory: int = 0
+    #: IMPL-EX: largest ratio of the step's to the last step's load increment used in the
+    #: extrapolation ``D~ = D_n + rho (D_n - D_{n-1})`` (0: the last committed values)
+    implex_rho_max: float = 0.0
 
 
 @dataclass
@@ -180,9 +184,15 @@ class Newton:
         free = s.free_mask()
         res: list[float] = []
         f_norm_fixed = s.norm(s.f_fixed.array_r)
-        if opt.tangent not in ("consistent", "secant", "auto"):
+        if opt.tangent not in ("consistent", "secant", "auto", "implex"):
             raise ValueError(f"solver.tangent = {opt.tangent!r}: valid are consistent, secant, "
-                             "auto")
+                             "auto, implex")
+        implex = opt.tangent == "implex"
+        if implex:
+            if control is not None:
+                raise ValueError("solver.tangent = 'implex' needs load control (loading.control"
+                                 " = 'load'): it extrapolates from the load factor's increments")
+            s.q.implex_begin(lam, opt.implex_rho_max)
         if opt.secant_bulk not in SECANT_BULK:
             raise ValueError(f"solver.secant_bulk = {opt.secant_bulk!r}: valid are "
                              f"{', '.join(SECANT_BULK)}")
@@ -219,7 +229,7 @@ class Newton:
 
         while it < max_it:
             it += 1
-            s.q.tangent = "secant" if secant else "consistent"
+            s.q.tangent = "implex" if implex else ("secant" if secant else "consistent")
             s.q.secant_bulk = opt.secant_bulk
             if self.fail_hook is not None and self.fail_hook(it):
                 return StepResult(False, it, lam, res, "forced failure (test hook)")
@@ -249,7 +259,7 @@ class Newton:
                 best = (rnorm, it)
                 if opt.auto_from_best and opt.tangent == "auto" and not secant:
                     best_x = ([f.x.array.copy() for f in s.fields], lam, solves)
-            elif accel is not None and secant and opt.anderson_patience \
+            elif accel is not None and (secant or implex) and opt.anderson_patience \
                     and it - best[1] >= opt.anderson_patience:
                 accel = None  # no new lowest residual for a while: plain secant from here
                 self.accel_dropped += 1
@@ -329,11 +339,12 @@ class Newton:
                 rhs.append((s.load_direction(lam).copy(),
                             s.bc_increment(0.0, dlam_ref=True).copy()))
             # reuse the secant factors: only when no constrained value moves (no lifting)
-            reuse = (secant and factored_at is not None
-                     and it - factored_at < opt.secant_refactor
-                     and (stalls == 0 or accel is not None)
-                     and (opt.secant_refactor_rate == 0.0
-                          or res[-1] <= opt.secant_refactor_rate * res[-2])
+            # (IMPL-EX: the matrix is the same throughout the step, System.jacobian)
+            reuse = (factored_at is not None
+                     and (implex or (secant and it - factored_at < opt.secant_refactor
+                                     and (stalls == 0 or accel is not None)
+                                     and (opt.secant_refactor_rate == 0.0
+                                          or res[-1] <= opt.secant_refactor_rate * res[-2])))
                      and all(s.norm(x.array_r) == 0.0 for _, x in rhs))
             if reuse:
                 t0 = time.perf_counter()
@@ -344,8 +355,8 @@ class Newton:
                 t0 = time.perf_counter()
                 bs = s.eliminate(A, rhs)
                 ok = self.solver.solve(A, bs, s.du[: len(bs)],
-                                       symmetric=secant and opt.secant_cholesky)
-                factored_at = it if secant else None
+                                       symmetric=(secant or implex) and opt.secant_cholesky)
+                factored_at = it if (secant or implex) else None
                 if accel is not None and opt.anderson_reset_on_refactor \
                         and opt.secant_refactor > 1:  # (with 1 it would never act)
                     accel.reset()
@@ -363,7 +374,7 @@ class Newton:
                     return StepResult(False, it, lam, res, "control quantity insensitive to load")
                 dlam = (control.target - c_u - c1) / c2
                 du.axpy(dlam, s.du[1])
-            if accel is not None and secant and not opt.line_search:
+            if accel is not None and (secant or implex) and not opt.line_search:
                 t0 = time.perf_counter()
                 step = accel(np.append(self._u_sys(), lam), np.append(du.array_r, dlam))
                 du.array[:] = step[:-1]

@@ -28,7 +28,7 @@ import numpy as np
 from qfwall.material import layout as L
 from qfwall.material.kernel import closure_floor_of, theta_of_state
 
-TANGENTS = ("consistent", "secant", "auto")
+TANGENTS = ("consistent", "secant", "auto", "implex")
 #: bulk factor of the secant matrix: theta (1 - D + theta D) or the closing-crack slope
 SECANT_BULK = ("closure", "theta")
 

@@ -144,6 +144,23 @@ class QuadratureState:
         self.tangent = "consistent"
         #: secant bulk factor, :data:`qfwall.fem.secant.SECANT_BULK` (set by the Newton)
         self.secant_bulk = "closure"
+        # IMPL-EX (tangent "implex", qfwall.material.implex): Lame coefficients of the
+        # extrapolated stress per point, the extrapolated variables of the step, and what
+        # the extrapolation needs from the last commits: D before the last committed step,
+        # the return factors of its implicit update, the load factors of the last two
+        # commits and of the step being solved
+        self.lame_pts = np.zeros((self.n, 2))
+        self._ex: np.ndarray | None = None
+        self._D_prev = np.zeros(self.n)
+        self._c_prev = np.ones(self.n)
+        self._c_trial = np.ones(self.n)
+        self._lam_hist: list[float | None] = [None, 0.0]
+        self._lam_trial: float | None = None
+        el = self.props[self.idx_el]
+        if el.size:
+            E, nu = el[:, L.P_E], el[:, L.P_NU]
+            self.lame_pts[self.idx_el, 0] = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
+            self.lame_pts[self.idx_el, 1] = E / (2.0 * (1.0 + nu))
 
     @property
     def kernel(self) -> Callable:
@@ -154,6 +171,45 @@ class QuadratureState:
     def cell_of_point(self) -> np.ndarray:
         return np.repeat(np.arange(self.num_cells), self.nq)
 
+    def implex_begin(self, lam: float, rho_max: float = 1e300) -> None:
+        """Extrapolated variables of an IMPL-EX step to the load factor ``lam`` (from the
+        committed state, :func:`qfwall.material.implex.extrapolate`), the increment ratio
+        capped at ``rho_max`` (0: the variables of the last commit, lagged)."""
+        from qfwall.material import implex
+
+        rho = min(implex.step_ratio(self._lam_hist[0], self._lam_hist[1], lam), rho_max)
+        dm = self.idx_dm
+        self._ex = implex.extrapolate(self.state[dm], self._D_prev[dm], self._c_prev[dm],
+                                      self.props[dm], rho)
+        self._lam_trial = lam
+
+    def _update_implex(self) -> None:
+        from qfwall.material import implex
+
+        if self._ex is None:
+            raise RuntimeError("IMPL-EX update before implex_begin (tangent 'implex')")
+        dm, el = self.idx_dm, self.idx_el
+        if dm.size:
+            n = dm.size
+            sig, lame = np.empty((n, 6)), np.empty((n, 2))
+            trial, c = np.empty((n, L.NSTATE)), np.empty(n)
+            st = np.zeros(n, dtype=np.int32)
+            implex.update(self.eps[dm], self.state[dm], self.props[dm], self._ex, sig, lame,
+                          trial, c, st)
+            self.sig_pts[dm], self.lame_pts[dm] = sig, lame
+            self.trial[dm], self.status[dm], self._c_trial[dm] = trial, st, c
+            from qfwall.fem.secant import isotropic_tangent
+
+            tan = np.empty((n, 6, 6))
+            isotropic_tangent(lame[:, 0], lame[:, 1], tan)
+            self.tan_pts[dm] = tan
+        if el.size:
+            sig, tan = np.empty((el.size, 6)), np.empty((el.size, 6, 6))
+            trial, st = np.empty((el.size, L.NSTATE)), np.zeros(el.size, dtype=np.int32)
+            elastic_update(self.eps[el], self.state[el], self.props[el], sig, tan, trial, st)
+            self.sig_pts[el], self.tan_pts[el] = sig, tan
+            self.trial[el], self.status[el] = trial, st
+
     def update(self) -> int:
         """Trial state from the current ``u``: strain, kernel, stress/tangent functions.
 
@@ -163,7 +219,9 @@ class QuadratureState:
         vals = self.strain_expr.eval(self.mesh, self.cells)
         self.eps[:] = vals.reshape(self.n, 6)
         t1 = time.perf_counter()
-        if self.idx_dm.size == self.n:
+        if self.tangent == "implex":
+            self._update_implex()
+        elif self.idx_dm.size == self.n:
             self.kernel(self.eps, self.state, self.props, self.sig_pts, self.tan_pts,
                         self.trial, self.status)
         else:
@@ -198,6 +256,11 @@ class QuadratureState:
         return failed
 
     def commit(self) -> None:
+        if self._lam_trial is not None:  # an IMPL-EX step: keep what extrapolates the next
+            self._D_prev[:] = self.state[:, L.D]
+            self._c_prev[:] = self._c_trial
+            self._lam_hist = [self._lam_hist[1], self._lam_trial]
+            self._lam_trial = None
         self.state[:] = self.trial
 
     def revert(self) -> None:

@@ -190,7 +190,8 @@ class System:
 
     def jacobian(self) -> PETSc.Mat:
         """The Newton matrix of the trial state: the secant form when ``q.tangent`` is
-        "secant" (same matrix as the 36-component form with the secant ``C``), else the
+        "secant" (same matrix as the 36-component form with the secant ``C``) or "implex"
+        (the same scalar form with the IMPL-EX Lame coefficients), else the
         consistent one; couplings add their blocks. Assembled into the same matrix (same
         nonzero pattern: the factorisation's symbolic phase is reused)."""
         t0 = time.perf_counter()
@@ -200,12 +201,22 @@ class System:
         if self.q.tangent == "secant":
             self._fill_secant()
             a = self.a_secant
+        elif self.q.tangent == "implex":  # isotropic too: the Lame coefficients of sig~
+            q = self.q
+            self._lam_q.x.array[q.qdofs] = q.lame_pts[:, 0]
+            self._mu_q.x.array[q.qdofs] = q.lame_pts[:, 1]
+            a = self.a_secant
         if self.block:
             fpetsc.assemble_matrix_block(A, a, bcs=[])
         else:
             fpetsc.assemble_matrix(A, a)
         for c in self.couplings:
-            c.tangent = self.q.tangent  # couplings may use a secant matrix of their own
+            # couplings may use a secant matrix of their own; with IMPL-EX too: the concrete
+            # part is exact and constant within the step, the steel's initial stiffness
+            # (rebar.secant_steel) keeps the matrix constant as well, a robust fixed point
+            # where a yielding bar crosses a crack (its elastoplastic tangent flip-flopped:
+            # h = 0.10 m wall at 2.0 MN, 25 iterations without convergence)
+            c.tangent = "secant" if self.q.tangent == "implex" else self.q.tangent
             c.assemble([self.fields[k] for k in c.field_indices], self.layout, A, None)
         A.assemble()
         self.timers["assembly"] += time.perf_counter() - t0
