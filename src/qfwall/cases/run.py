@@ -191,8 +191,9 @@ SCHEMA = {
                        "step after `auto_switch` non-decreasing residuals); implex (IMPL-EX, "
                        "Oliver et al. 2008: damage, closure and friction return extrapolated from "
                        "the last steps, so each step is a linear problem, then the law's implicit "
-                       "update at its solution; error of the order of the load increment, no "
-                       "convergence failure; needs loading.control = 'load')", str,
+                       "update at its solution; the error is the extrapolation's: on the RC "
+                       "wall far too large at affordable steps, README; needs loading.control "
+                       "= 'load')", str,
                        choices=("consistent", "secant", "auto", "implex")),
         "implex_rho_max": Key(0.0, "implex: largest ratio rho of a step's to the last step's "
                               "load increment in the extrapolation D~ = D_n + rho (D_n - "

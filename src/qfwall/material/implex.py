@@ -24,9 +24,12 @@ time at the residual floor of snapping cracks. IMPL-EX splits one load step in t
    equilibrium), so ``w_ext`` integrates ``sig~`` and the work of the loads equals the
    stress work.
 
-The error is first order in the step (the extrapolation), not a tolerance: the curve
-converges to the implicit one as the load increment shrinks (tests/material/test_implex.py,
-tests/fem/test_implex_bar.py). Written by hand: no library offers IMPL-EX for a user law.
+The error is that of the extrapolation, not a tolerance: the curve converges to the
+implicit one as the load increment shrinks (tests/material/test_implex.py: second order with
+rho = 1, first with rho = 0; tests/fem/test_implex_bar.py). On the RC wall it is not usable at
+affordable steps (README, session 10): with lagged damage a crack front advances about one
+cell per step, with linear extrapolation the cells that snapped are extrapolated to D ~ 1 and
+the wall runs away. Written by hand: no library offers IMPL-EX for a user law.
 """
 
 from __future__ import annotations
