@@ -15,6 +15,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import bar_case  # at import: the tests' conftest modules share one name
+
+from qfwall.cases.config import CaseError
+from qfwall.cases.run import build_driver
 
 HERE = Path(__file__).resolve().parent
 U_END = 2.5e-4  # m at load factor 1 (demos/bar_tension.toml)
@@ -27,10 +31,6 @@ def _sets(inc: float, tangent: str) -> list[str]:
 
 
 def _run(inc: float, tangent: str, more: list[str] | None = None):
-    from conftest import bar_case
-
-    from qfwall.cases.run import build_driver
-
     d = build_driver(bar_case(_sets(inc, tangent) + (more or [])), None)
     d.run()
     return d
@@ -87,10 +87,6 @@ def test_implex_curve_converges_to_the_newton_curve(newton_ref, rho_max, bound):
 
 
 def test_implex_needs_load_control():
-    from conftest import bar_case
-
-    from qfwall.cases.config import CaseError
-
     with pytest.raises(CaseError, match="loading.control"):
         bar_case(_sets(0.01, "implex") + ["loading.control=indirect", "loading.monitor=u_end"])
 
@@ -127,5 +123,4 @@ def test_implex_same_curve_on_one_and_two_ranks(tmp_path):
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(HERE))
     _script(Path(sys.argv[1]))
