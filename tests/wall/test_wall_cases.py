@@ -189,6 +189,42 @@ def test_monotonic_same_curve_on_two_ranks(tmp_path):
         assert np.allclose(a[k], b[k], rtol=0, atol=1e-6 * scale), k
 
 
+@pytest.mark.mpi
+def test_restart_on_another_partition(tmp_path):
+    """A 2-rank checkpoint restored on 1 and on 2 ranks gives the same continuation: fields
+    by dof coordinates, quadrature states by original cell index, bar elements by their
+    midpoints (the owners of the wall's shared vertices change from run to run, so even a
+    2-rank restart used to fail: 'could not broadcast input array', session 10)."""
+    import shutil
+
+    sets = ["loading.history=[0.0, 0.3]", "loading.load_increment=0.05",
+            "loading.max_load_increment=0.05", "output.fields=false",
+            "output.checkpoint_every=2"]
+
+    def mpi(n, out, more):
+        r = subprocess.run(["mpirun", "-n", str(n), sys.executable, wall_run.__file__,
+                            str(wall_run.DEMOS / "monotonic.toml"), str(out), *more],
+                           capture_output=True, text=True, timeout=900)
+        assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    mpi(2, a, [*sets, "loading.max_steps=3"])
+    shutil.copytree(a, b)
+    mpi(1, a, ["--restart", *sets])
+    mpi(2, b, ["--restart", *sets])
+    for d in (a, b):
+        assert "restart from checkpoint at step 2" in (d / "log.txt").read_text()
+    ca, cb = read_run(a)[0], read_run(b)[0]
+    assert ca["step"].size > 4 and np.array_equal(ca["load_factor"], cb["load_factor"])
+    assert ca["load_factor"][-1] == pytest.approx(0.3)
+    # same states up to the rank count's rounding, which Newton (rtol 5e-3) carries into
+    # its iterates: 1e-9 over the first steps, 3e-6 at the last (measured)
+    for k in ("u9_u10", "w_D_total", "w_ext_total", "w_steel_elastic"):
+        scale = np.abs(ca[k]).max()
+        assert scale > 0 and np.allclose(ca[k], cb[k], rtol=0, atol=2e-5 * scale), k
+        assert np.allclose(ca[k][:4], cb[k][:4], rtol=0, atol=1e-7 * scale), k
+
+
 def test_case_toml_written(short_cycle):
     case = tomllib.loads((short_cycle / "case.toml").read_text())
     assert case["mesh"]["kind"] == "wall" and case["mesh"]["size"] == 0.15

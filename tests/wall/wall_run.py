@@ -1,6 +1,6 @@
 """Run a wall case with the wall glue imported (``qfwall run`` does it once
 ``qfwall.cases.wall`` is in its module list): in-process from the tests, or
-``[mpirun -n 2] python3 tests/wall/wall_run.py CASE OUT [section.key=value ...]``."""
+``[mpirun -n 2] python3 tests/wall/wall_run.py CASE OUT [--restart] [section.key=value ...]``."""
 
 from __future__ import annotations
 
@@ -20,12 +20,16 @@ GEOMETRY = DEMOS / "geometry.toml"
 FAST = ["mesh.size=0.15", "mesh.beam_size=0.30", "output.png=false"]
 
 
-def run(case: str | Path, out: Path, sets: list[str] | None = None, drop: tuple = ()):
+def run(case: str | Path, out: Path, sets: list[str] | None = None, drop: tuple = (),
+        restart: bool = False):
     data = load_case(case, FAST + list(sets or []))
     for key in drop:
         data.pop(key, None)
-    return run_case(resolve_case(data), Path(out), base_dir=Path(case).parent)
+    return run_case(resolve_case(data), Path(out), base_dir=Path(case).parent,
+                    restart=restart)
 
 
 if __name__ == "__main__":
-    run(sys.argv[1], Path(sys.argv[2]), sys.argv[3:])
+    rest = sys.argv[3:]
+    run(sys.argv[1], Path(sys.argv[2]), [a for a in rest if a != "--restart"],
+        restart="--restart" in rest)

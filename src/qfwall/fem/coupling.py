@@ -184,6 +184,13 @@ class Coupling(abc.ABC):
         """Inverse of :meth:`checkpoint` (same number of ranks)."""
         return None
 
+    def restore_from_ranks(self, data: list[Mapping[str, np.ndarray]]) -> None:
+        """Restore from the checkpoints of every rank of a run with another partition (a
+        list, one dict per rank that wrote them). Couplings with a state must override it."""
+        if any(len(d) for d in data):
+            raise ValueError(f"restart: coupling {self.name!r} cannot be restored on another "
+                             "partition than its checkpoint's; restart on the same ranks")
+
     # set by the Newton before the first assembly: layout index of each entry of ``fields``
     field_indices: list[int] = [0]
 
@@ -275,6 +282,9 @@ class PointSprings(Coupling):
 
     def restore(self, data):
         self._energy = self._trial_energy = float(data["energy"][0])
+
+    def restore_from_ranks(self, data):
+        self.restore(data[0])  # the energy is the sum over ranks, held by every rank
 
 
 # --- registry: case section -> Coupling builders ----------------------------------------

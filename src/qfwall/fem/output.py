@@ -15,10 +15,12 @@ from pathlib import Path
 import dolfinx
 import numpy as np
 from dolfinx.io import XDMFFile
+from mpi4py import MPI
 
 from qfwall.material import layout as L
 from qfwall.material.kernel import theta_of_state
 
+_AND = MPI.LAND
 _T = np.array([[0, 5, 4], [5, 1, 3], [4, 3, 2]])  # Mandel index of tensor entry (i, j)
 _S = np.where(np.arange(9).reshape(3, 3) // 3 == np.arange(9).reshape(3, 3) % 3, 1.0,
               1.0 / np.sqrt(2.0))
@@ -104,11 +106,47 @@ class FieldWriter:
             fx.close()
 
 
+#: grid of the coordinate keys of a checkpoint (m): dof coordinates rounded to 1 nm
+KEY_GRID = 1e-9
+
+
+def coordinate_keys(x: np.ndarray) -> np.ndarray:
+    """Partition-independent keys (n, 3) int64 of points ``x`` (n, 3): the coordinates on a
+    1 nm grid (the same mesh gives the same coordinates bit for bit on any partition)."""
+    return np.round(np.asarray(x, dtype=np.float64)[:, :3] / KEY_GRID).astype(np.int64)
+
+
+def key_map(saved: np.ndarray, local: np.ndarray, what: str) -> np.ndarray:
+    """Index into ``saved`` of every row of ``local`` (keys (n, k) int64, rows of ``saved``
+    may repeat: ghosts); a clear error when one is missing (another mesh)."""
+    ns = saved.shape[0]
+    _, inv = np.unique(np.concatenate([saved, local]), axis=0, return_inverse=True)
+    inv = inv.ravel()
+    at = np.full(inv.max() + 1 if inv.size else 0, -1, dtype=np.int64)
+    at[inv[:ns]] = np.arange(ns)
+    idx = at[inv[ns:]]
+    if np.any(idx < 0):
+        raise ValueError(f"restart: {int(np.sum(idx < 0))} {what} of this run are not in the "
+                         "checkpoint (another mesh or mesh size?)")
+    return idx
+
+
+def _point_keys(problem) -> np.ndarray:
+    """Keys (points, 2) of the quadrature points: original cell index, point number."""
+    q = problem.state
+    cells = problem.mesh.topology.original_cell_index[: q.num_cells].astype(np.int64)
+    return np.stack([np.repeat(cells, q.nq), np.tile(np.arange(q.nq), q.num_cells)], axis=1)
+
+
 def save_checkpoint(path: Path, problem, couplings, meta: dict) -> None:
-    """Per-rank ``checkpoint_r<rank>.npz``: fields, committed state, driver ``meta``."""
+    """Per-rank ``checkpoint_r<rank>.npz``: fields, committed state, driver ``meta``, and the
+    keys (dof coordinates, original cell indices) that restore them on another partition."""
     s = problem.system
     data = {f"field{k}": f.x.array.copy() for k, f in enumerate(s.fields)}
+    for k, f in enumerate(s.fields):
+        data[f"key{k}"] = coordinate_keys(f.function_space.tabulate_dof_coordinates())
     data["state"] = problem.state.state
+    data["state_key"] = _point_keys(problem)
     data["f_ref_norm"] = np.array([s.norm(s.f_ref.array_r)])
     for c in couplings:
         for k, v in c.checkpoint().items():
@@ -121,19 +159,67 @@ def save_checkpoint(path: Path, problem, couplings, meta: dict) -> None:
     tmp.replace(path)
 
 
+def _same_layout(data, problem) -> bool:
+    s = problem.system
+    if int(data["nranks"][0]) != problem.mesh.comm.size or "state_key" not in data.files:
+        return False
+    for k, f in enumerate(s.fields):
+        key = coordinate_keys(f.function_space.tabulate_dof_coordinates())
+        if data[f"key{k}"].shape != key.shape or not np.array_equal(data[f"key{k}"], key):
+            return False
+    return np.array_equal(data["state_key"], _point_keys(problem))
+
+
 def load_checkpoint(path: Path, problem, couplings) -> dict:
-    if not path.is_file():
-        raise FileNotFoundError(f"restart: checkpoint {str(path)!r} not found")
-    data = np.load(path)
-    if int(data["nranks"][0]) != problem.mesh.comm.size:
-        raise ValueError(f"restart: checkpoint written on {int(data['nranks'][0])} ranks, "
-                         f"this run has {problem.mesh.comm.size}")
+    """Restore the state written by :func:`save_checkpoint`. When this run's partition is
+    the checkpoint's, from this rank's file; otherwise (another number of ranks, or a mesh
+    whose shared vertices were given to other ranks: dolfinx 0.9 does not fix their owner,
+    seen on the wall), from the files of all ranks, by dof coordinates and original cell
+    indices (couplings: :meth:`Coupling.restore_from_ranks`)."""
+    first = path.parent / "checkpoint_r0.npz"
+    if not first.is_file():
+        raise FileNotFoundError(f"restart: checkpoint {str(first)!r} not found")
+    comm = problem.mesh.comm
+    data = np.load(path) if path.is_file() else None  # (more ranks than the checkpoint's)
+    same = comm.allreduce(bool(data is not None and _same_layout(data, problem)), op=_AND)
+    s = problem.system
+    if same:
+        for k, f in enumerate(s.fields):
+            f.x.array[:] = data[f"field{k}"]
+        problem.state.state[:] = data["state"]
+        problem.state.trial[:] = data["state"]
+        for c in couplings:
+            prefix = f"c_{c.name}_"
+            c.restore({k[len(prefix):]: data[k] for k in data.files if k.startswith(prefix)})
+    else:
+        data = _remap(path, problem, couplings)
+    return dict(zip([str(k) for k in data["meta_keys"]], data["meta_values"].tolist(), strict=True))
+
+
+def _remap(path: Path, problem, couplings):
+    """Restore from the checkpoint files of every rank of the run that wrote them."""
+    first = np.load(path.parent / "checkpoint_r0.npz")
+    n = int(first["nranks"][0])
+    if "state_key" not in first.files:
+        raise ValueError(f"restart: {str(path.parent)!r} holds a checkpoint written on {n} "
+                         f"rank(s) without keys (before session 10); restart on {n} rank(s) "
+                         "with the same partition")
+    files = [np.load(path.parent / f"checkpoint_r{r}.npz") for r in range(n)]
     s = problem.system
     for k, f in enumerate(s.fields):
-        f.x.array[:] = data[f"field{k}"]
-    problem.state.state[:] = data["state"]
-    problem.state.trial[:] = data["state"]
+        bs = f.function_space.dofmap.index_map_bs
+        keys = np.concatenate([d[f"key{k}"] for d in files])
+        vals = np.concatenate([d[f"field{k}"].reshape(-1, bs) for d in files])
+        idx = key_map(keys, coordinate_keys(f.function_space.tabulate_dof_coordinates()),
+                      f"dofs of field {k}")
+        f.x.array[:] = vals[idx].ravel()
+    keys = np.concatenate([d["state_key"] for d in files])
+    vals = np.concatenate([d["state"] for d in files])
+    st = vals[key_map(keys, _point_keys(problem), "quadrature points")]
+    problem.state.state[:] = st
+    problem.state.trial[:] = st
     for c in couplings:
         prefix = f"c_{c.name}_"
-        c.restore({k[len(prefix):]: data[k] for k in data.files if k.startswith(prefix)})
-    return dict(zip([str(k) for k in data["meta_keys"]], data["meta_values"].tolist(), strict=True))
+        c.restore_from_ranks([{k[len(prefix):]: d[k] for k in d.files if k.startswith(prefix)}
+                              for d in files])
+    return first

@@ -38,6 +38,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from qfwall.fem.coupling import BlockLayout, Coupling, nearest_node
+from qfwall.fem.output import coordinate_keys, key_map
 
 from .element import OUT_EPS_MAX, OUT_EPS_P, OUT_N
 from .family import BarElements, BarFamily
@@ -266,7 +267,27 @@ class RebarCoupling(Coupling):
         for k, bars in enumerate(self.bars):
             data[f"{k}_eps_p"], data[f"{k}_p"], data[f"{k}_out"] = bars.eps_p, bars.p, bars.out
         data["w_anchor"] = np.array([self._w_anchor])
+        for k, bars in enumerate(self.bars):  # partition-independent keys of the elements
+            data[f"{k}_key"] = coordinate_keys(bars.X.mean(axis=1))
         return {key: v.copy() for key, v in data.items()}
+
+    def restore_from_ranks(self, data: list[Mapping[str, np.ndarray]]) -> None:
+        """Restore from the checkpoints of all ranks of another partition: each element by
+        the key of its midpoint; the twist anchors' energy (a per-rank share of a sum over
+        ranks) all on rank 0."""
+        for k, bars in enumerate(self.bars):
+            if any(f"{k}_key" not in d for d in data):
+                raise ValueError("restart: rebar checkpoint without element keys (before "
+                                 "session 10); restart on the same ranks")
+            idx = key_map(np.concatenate([d[f"{k}_key"] for d in data]),
+                          coordinate_keys(bars.X.mean(axis=1)), f"elements of bar family {k}")
+            for attr in ("eps_p", "p", "out"):
+                v = np.concatenate([d[f"{k}_{attr}"] for d in data])
+                getattr(bars, attr)[...] = v[idx]
+            bars.revert()
+        total = sum(float(np.asarray(d["w_anchor"])[0]) for d in data)
+        self._w_anchor = self._w_anchor_t = total if self.comm.rank == 0 else 0.0
+        self._update_outputs()
 
     def restore(self, data: Mapping[str, np.ndarray]) -> None:
         for k, bars in enumerate(self.bars):
