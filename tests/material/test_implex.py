@@ -174,6 +174,7 @@ def test_bad_ratio_is_refused():
     with pytest.raises(ValueError, match="rho"):
         implex.extrapolate(s, np.zeros(2), np.ones(2), props, -1.0)
     assert implex.step_ratio(None, 0.0, 1.0) == 0.0
+    assert implex.step_ratio(None, None, 1.0) == 0.0  # after a restart
     assert implex.step_ratio(0.0, 1.0, 1.5) == pytest.approx(0.5)
     assert implex.step_ratio(1.0, 2.0, 1.5) == 0.0  # reversal
     assert implex.step_ratio(0.0, 1e-3, 1.0) == implex.RHO_MAX

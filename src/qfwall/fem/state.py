@@ -154,7 +154,8 @@ class QuadratureState:
         self._D_prev = np.zeros(self.n)
         self._c_prev = np.ones(self.n)
         self._c_trial = np.ones(self.n)
-        self._lam_hist: list[float | None] = [None, 0.0]
+        # (None: not known, e.g. after a restart: no extrapolation until two commits)
+        self._lam_hist: list[float | None] = [None, None]
         self._lam_trial: float | None = None
         el = self.props[self.idx_el]
         if el.size:

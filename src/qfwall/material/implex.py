@@ -128,10 +128,10 @@ def extrapolate(state: np.ndarray, D_prev: np.ndarray, c_prev: np.ndarray,
     return ex
 
 
-def step_ratio(lam_prev: float | None, lam_n: float, lam: float) -> float:
+def step_ratio(lam_prev: float | None, lam_n: float | None, lam: float) -> float:
     """``rho`` of a step ``lam_n -> lam`` after ``lam_prev -> lam_n``: the ratio of the
-    increments, 0 when the load reverses or nothing came before, at most RHO_MAX."""
-    if lam_prev is None:
+    increments, 0 when the load reverses or nothing came before (None), at most RHO_MAX."""
+    if lam_prev is None or lam_n is None:
         return 0.0
     d_old, d_new = lam_n - lam_prev, lam - lam_n
     if d_old == 0.0 or d_old * d_new <= 0.0:
