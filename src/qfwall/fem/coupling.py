@@ -181,7 +181,7 @@ class Coupling(abc.ABC):
         return {}
 
     def restore(self, data: Mapping[str, np.ndarray]) -> None:
-        """Inverse of :meth:`checkpoint` (same number of ranks)."""
+        """Inverse of :meth:`checkpoint` (same partition: this rank's own data)."""
         return None
 
     def restore_from_ranks(self, data: list[Mapping[str, np.ndarray]]) -> None:
