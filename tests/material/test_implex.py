@@ -16,12 +16,13 @@ from qfwall.material import layout as L
 
 def _implex(eps, state, props, ex):
     n = eps.shape[0]
-    sig, lame = np.zeros((n, 6)), np.zeros((n, 2))
+    sig, lame, tan = np.zeros((n, 6)), np.zeros((n, 2)), np.zeros((n, 6, 6))
     new, c = np.zeros((n, L.NSTATE)), np.zeros(n)
     status = np.zeros(n, dtype=np.int32)
-    nfail = implex.update(np.ascontiguousarray(eps), state, props, ex, sig, lame, new, c,
+    nfail = implex.update(np.ascontiguousarray(eps), state, props, ex, sig, tan, lame, new, c,
                           status)
     assert nfail == 0
+    np.testing.assert_array_equal(tan, _iso(lame))  # the tangent is the Lame pair's
     return sig, lame, new, c
 
 

@@ -184,32 +184,20 @@ class QuadratureState:
                                       self.props[dm], rho)
         self._lam_trial = lam
 
-    def _update_implex(self) -> None:
+    def _implex_kernel(self, eps, state_n, props, sig, tangent, trial, status) -> int:
+        """The damage points' kernel with tangent "implex" (the law's signature): the IMPL-EX
+        update with the step's extrapolated variables; keeps the Lame coefficients of its
+        tangent (the Newton matrix, System.jacobian) and the return factors (commit)."""
         from qfwall.material import implex
 
         if self._ex is None:
             raise RuntimeError("IMPL-EX update before implex_begin (tangent 'implex')")
-        dm, el = self.idx_dm, self.idx_el
-        if dm.size:
-            n = dm.size
-            sig, lame = np.empty((n, 6)), np.empty((n, 2))
-            trial, c = np.empty((n, L.NSTATE)), np.empty(n)
-            st = np.zeros(n, dtype=np.int32)
-            implex.update(self.eps[dm], self.state[dm], self.props[dm], self._ex, sig, lame,
-                          trial, c, st)
-            self.sig_pts[dm], self.lame_pts[dm] = sig, lame
-            self.trial[dm], self.status[dm], self._c_trial[dm] = trial, st, c
-            from qfwall.fem.secant import isotropic_tangent
-
-            tan = np.empty((n, 6, 6))
-            isotropic_tangent(lame[:, 0], lame[:, 1], tan)
-            self.tan_pts[dm] = tan
-        if el.size:
-            sig, tan = np.empty((el.size, 6)), np.empty((el.size, 6, 6))
-            trial, st = np.empty((el.size, L.NSTATE)), np.zeros(el.size, dtype=np.int32)
-            elastic_update(self.eps[el], self.state[el], self.props[el], sig, tan, trial, st)
-            self.sig_pts[el], self.tan_pts[el] = sig, tan
-            self.trial[el], self.status[el] = trial, st
+        dm = self.idx_dm
+        lame, c = np.empty((dm.size, 2)), np.empty(dm.size)
+        nfail = implex.update(eps, state_n, props, self._ex, sig, tangent, lame, trial, c,
+                              status)
+        self.lame_pts[dm], self._c_trial[dm] = lame, c
+        return nfail
 
     def update(self) -> int:
         """Trial state from the current ``u``: strain, kernel, stress/tangent functions.
@@ -220,16 +208,15 @@ class QuadratureState:
         vals = self.strain_expr.eval(self.mesh, self.cells)
         self.eps[:] = vals.reshape(self.n, 6)
         t1 = time.perf_counter()
-        if self.tangent == "implex":
-            self._update_implex()
-        elif self.idx_dm.size == self.n:
-            self.kernel(self.eps, self.state, self.props, self.sig_pts, self.tan_pts,
-                        self.trial, self.status)
+        kernel = self._implex_kernel if self.tangent == "implex" else self.kernel
+        if self.idx_dm.size == self.n:
+            kernel(self.eps, self.state, self.props, self.sig_pts, self.tan_pts, self.trial,
+                   self.status)
         else:
             for idx, kern in ((self.idx_dm, None), (self.idx_el, elastic_update)):
                 if idx.size == 0:
                     continue
-                kern = kern or self.kernel
+                kern = kern or kernel
                 sig = np.empty((idx.size, 6))
                 tan = np.empty((idx.size, 6, 6))
                 trial = np.empty((idx.size, L.NSTATE))

@@ -42,7 +42,8 @@ import numpy as np
 from qfwall.material import jitcache  # noqa: F401  (cache stamp over this package: first)
 from qfwall.material import layout as L
 from qfwall.material.damage_energy import DELTA_D
-from qfwall.material.kernel import _point, closure_floor_of, sigmoid
+from qfwall.material.kernel import closure_floor_of, sigmoid
+from qfwall.material.kernel import update as kernel_update
 from qfwall.material.spectral import FASTMATH
 
 #: columns of the extrapolated-variable array ``ex`` (points, 3)
@@ -58,11 +59,11 @@ _E = L.EPS.start
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def _return_factor(sn, snew, pr, p) -> float:
+def _return_factor(sn, snew, pr, p, d) -> float:
     """Friction return factor ``c = |s| / |s_trial|`` (<= 1; 1 without sliding) of the
     implicit update ``sn -> snew`` of point ``p``, rebuilt from the two states:
     ``sf_trial = sf_n + theta C:(eps_f - eps_f_n)`` with the theta of the update (eq. 4.70)
-    and the return ``s = c s_trial`` that keeps the trace (spec §2)."""
+    and the return ``s = c s_trial`` that keeps the trace (spec §2). ``d``: scratch (6,)."""
     if pr[p, L.P_CLOSURE] == 0.0 or pr[p, L.P_FRICTION] == 0.0:
         return 1.0
     slid = False
@@ -78,7 +79,6 @@ def _return_factor(sn, snew, pr, p) -> float:
     x = snew[p, _EF] + snew[p, _EF + 1] + snew[p, _EF + 2]
     r = max(snew[p, L.I_MAX], closure_floor_of(pr, p) * pr[p, L.P_EPS0])
     theta = sigmoid(-pr[p, L.P_ALPHA0] * x / r)
-    d = np.empty(6)
     tr_d = 0.0
     for a in range(3):
         tr_d += snew[p, _EF + a] - sn[p, _EF + a]
@@ -140,59 +140,21 @@ def step_ratio(lam_prev: float | None, lam_n: float | None, lam: float) -> float
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def _update(eps, state_n, props, ex, sig, lame, state_new, c_new, status,
-            delta_D):  # pragma: no cover - numba
-    n = eps.shape[0]
-    sig_i = np.empty((1, 6))
-    K_i = np.empty((1, 6, 6))
-    e_l = np.empty(6)
+def _extrapolated(eps, state_n, props, ex, status, sig, tangent, lame, state_new,
+                  c_new):  # pragma: no cover - numba
+    """Step 1 at the points the kernel updated (``state_new``: their implicit state): the
+    extrapolated stress into ``sig``, its isotropic tangent into ``tangent`` and ``lame``,
+    the return factors of the implicit update into ``c_new``."""
     st = np.empty(6)
-    e2 = np.empty(6)
-    ep = np.empty(6)
-    dD = np.empty(6)
-    tmp = np.empty(6)
-    sm = np.empty(6)
-    dk = np.empty(6)
-    ef = np.empty(6)
     sf = np.empty(6)
-    efp_inc = np.empty(6)
-    dth = np.empty(6)
-    dCef = np.empty(6)
-    eps1 = np.empty((1, 6))
-    sn1 = np.empty((1, state_n.shape[1]))
-    pr1 = np.empty((1, props.shape[1]))
-    new1 = np.empty((1, state_n.shape[1]))
-    nfail = 0
-    for p in range(n):
-        good = True
-        for a in range(6):
-            if not math.isfinite(eps[p, a]):
-                good = False
-        if good:  # 2. the implicit update (the law), one point at a time
-            for a in range(6):
-                eps1[0, a] = eps[p, a]
-            for c in range(state_n.shape[1]):
-                sn1[0, c] = state_n[p, c]
-            for c in range(props.shape[1]):
-                pr1[0, c] = props[p, c]
-            good = _point(0, eps1, sn1, pr1, sig_i, K_i, new1, e_l, st, e2, ep, dD, tmp, sm,
-                          dk, ef, sf, efp_inc, dth, dCef, delta_D) == L.OK
-        if not good:
-            status[p] = L.FAILED
-            nfail += 1
-            for a in range(6):
-                sig[p, a] = np.nan
+    tmp = np.empty(6)
+    for p in range(eps.shape[0]):
+        if status[p] != L.OK:  # (the kernel set NaN stress and tangent, state_new = state_n)
             lame[p, 0] = np.nan
             lame[p, 1] = np.nan
-            for c in range(state_n.shape[1]):
-                state_new[p, c] = state_n[p, c]
             c_new[p] = 1.0
             continue
-        status[p] = L.OK
-        for c in range(state_n.shape[1]):
-            state_new[p, c] = new1[0, c]
-        c_new[p] = _return_factor(sn1, new1, pr1, 0)
-        # 1. the extrapolated (linear) stress
+        c_new[p] = _return_factor(state_n, state_new, props, p, tmp)
         E = props[p, L.P_E]
         nu = props[p, L.P_NU]
         lam = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
@@ -213,7 +175,6 @@ def _update(eps, state_n, props, ex, sig, lame, state_new, c_new, status,
             for a in range(6):
                 sf[a] = state_n[p, _SF + a]
         else:
-            trd = 0.0
             for a in range(6):
                 tmp[a] = D * eps[p, a] - state_n[p, _EF + a]
             trd = tmp[0] + tmp[1] + tmp[2]
@@ -229,25 +190,31 @@ def _update(eps, state_n, props, ex, sig, lame, state_new, c_new, status,
         mu = fG * 0.5 * G2
         lame[p, 1] = mu
         lame[p, 0] = fK * Kb - 2.0 * mu / 3.0
+        for i in range(6):
+            for j in range(6):
+                tangent[p, i, j] = ((2.0 * mu if i == j else 0.0)
+                                    + (lame[p, 0] if (i < 3 and j < 3) else 0.0))
         # committed stress and external work: those of the equilibrium (sig~)
         dw = 0.0
         for a in range(6):
             dw += 0.5 * (state_n[p, _S + a] + sig[p, a]) * (eps[p, a] - state_n[p, _E + a])
             state_new[p, _S + a] = sig[p, a]
         state_new[p, L.W_EXT] = state_n[p, L.W_EXT] + dw
-    return nfail
 
 
 def update(eps: np.ndarray, state_n: np.ndarray, props: np.ndarray, ex: np.ndarray,
-           sig: np.ndarray, lame: np.ndarray, state_new: np.ndarray, c_new: np.ndarray,
-           status: np.ndarray, delta_D: float = DELTA_D) -> int:
-    """IMPL-EX update of ``n`` points (see the module docstring).
+           sig: np.ndarray, tangent: np.ndarray, lame: np.ndarray, state_new: np.ndarray,
+           c_new: np.ndarray, status: np.ndarray, delta_D: float = DELTA_D) -> int:
+    """IMPL-EX update of ``n`` points (see the module docstring): step 2 is the law's kernel
+    (:func:`qfwall.material.kernel.update`, its failure handling included), step 1 follows.
 
     Inputs: eps (n,6) Mandel strain, state_n (n,NSTATE) committed, props (n,NPROPS),
     ex (n,3) extrapolated ``D~, theta~, c~`` (:func:`extrapolate`). Outputs: sig (n,6) the
-    extrapolated stress, lame (n,2) its tangent's Lame coefficients ``(lambda, mu)``,
-    state_new (n,NSTATE) the implicit state with ``sig~`` and its ``w_ext``, c_new (n,) the
-    implicit return factors, status (n,). Returns the number of failed points (NaN stress).
+    extrapolated stress, tangent (n,6,6) its isotropic tangent, lame (n,2) the tangent's
+    Lame coefficients ``(lambda, mu)``, state_new (n,NSTATE) the implicit state with ``sig~``
+    and its ``w_ext``, c_new (n,) the implicit return factors, status (n,). Returns the
+    number of failed points (NaN stress).
     """
-    return _update(eps, state_n, props, ex, sig, lame, state_new, c_new, status,
-                   float(delta_D))
+    nfail = kernel_update(eps, state_n, props, sig, tangent, state_new, status, delta_D)
+    _extrapolated(eps, state_n, props, ex, status, sig, tangent, lame, state_new, c_new)
+    return nfail
