@@ -20,7 +20,6 @@ from mpi4py import MPI
 from qfwall.material import layout as L
 from qfwall.material.kernel import theta_of_state
 
-_AND = MPI.LAND
 _T = np.array([[0, 5, 4], [5, 1, 3], [4, 3, 2]])  # Mandel index of tensor entry (i, j)
 _S = np.where(np.arange(9).reshape(3, 3) // 3 == np.arange(9).reshape(3, 3) % 3, 1.0,
               1.0 / np.sqrt(2.0))
@@ -181,7 +180,7 @@ def load_checkpoint(path: Path, problem, couplings) -> dict:
         raise FileNotFoundError(f"restart: checkpoint {str(first)!r} not found")
     comm = problem.mesh.comm
     data = np.load(path) if path.is_file() else None  # (more ranks than the checkpoint's)
-    same = comm.allreduce(bool(data is not None and _same_layout(data, problem)), op=_AND)
+    same = comm.allreduce(bool(data is not None and _same_layout(data, problem)), op=MPI.LAND)
     s = problem.system
     if same:
         for k, f in enumerate(s.fields):

@@ -275,6 +275,7 @@ class RebarCoupling(Coupling):
         """Restore from the checkpoints of all ranks of another partition: each element by
         the key of its midpoint; the twist anchors' energy (a per-rank share of a sum over
         ranks) all on rank 0."""
+        mine = {}
         for k, bars in enumerate(self.bars):
             if any(f"{k}_key" not in d for d in data):
                 raise ValueError("restart: rebar checkpoint without element keys (before "
@@ -282,12 +283,10 @@ class RebarCoupling(Coupling):
             idx = key_map(np.concatenate([d[f"{k}_key"] for d in data]),
                           coordinate_keys(bars.X.mean(axis=1)), f"elements of bar family {k}")
             for attr in ("eps_p", "p", "out"):
-                v = np.concatenate([d[f"{k}_{attr}"] for d in data])
-                getattr(bars, attr)[...] = v[idx]
-            bars.revert()
+                mine[f"{k}_{attr}"] = np.concatenate([d[f"{k}_{attr}"] for d in data])[idx]
         total = sum(float(np.asarray(d["w_anchor"])[0]) for d in data)
-        self._w_anchor = self._w_anchor_t = total if self.comm.rank == 0 else 0.0
-        self._update_outputs()
+        mine["w_anchor"] = np.array([total if self.comm.rank == 0 else 0.0])
+        self.restore(mine)  # this rank's checkpoint as if it had written it
 
     def restore(self, data: Mapping[str, np.ndarray]) -> None:
         for k, bars in enumerate(self.bars):
