@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -23,6 +27,17 @@ def bar_case(overrides: list[str] | None = None, extra: dict | None = None,
     if edit is not None:
         edit(data)
     return resolve_case(data)
+
+
+def run_script(script: str | Path, out: Path, nranks: int) -> dict:
+    """``[mpirun -n N] python3 SCRIPT OUT`` from the repository root (a test file that is
+    also a script writing JSON to OUT on rank 0); the JSON it wrote."""
+    cmd = [sys.executable, str(script), str(out)]
+    if nranks > 1:
+        cmd = [shutil.which("mpirun"), "-n", str(nranks), *cmd]
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    return json.loads(Path(out).read_text())
 
 
 @pytest.fixture

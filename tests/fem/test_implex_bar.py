@@ -8,19 +8,16 @@ Also a script: ``[mpirun -n N] python3 tests/fem/test_implex_bar.py OUT.json``."
 from __future__ import annotations
 
 import json
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import bar_case  # at import: the tests' conftest modules share one name
+from conftest import bar_case, run_script  # at import: the tests' conftest modules share one name
 
 from qfwall.cases.config import CaseError
 from qfwall.cases.run import build_driver
 
-HERE = Path(__file__).resolve().parent
 U_END = 2.5e-4  # m at load factor 1 (demos/bar_tension.toml)
 
 
@@ -100,13 +97,7 @@ def _script(out: Path) -> None:
 
 
 def _run_ranks(tmp_path: Path, n: int) -> dict:
-    out = tmp_path / f"np{n}.json"
-    cmd = [sys.executable, str(Path(__file__)), str(out)]
-    if n > 1:
-        cmd = [shutil.which("mpirun"), "-n", str(n), *cmd]
-    r = subprocess.run(cmd, cwd=HERE.parents[1], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    return json.loads(out.read_text())
+    return run_script(__file__, tmp_path / f"np{n}.json", n)
 
 
 @pytest.mark.mpi

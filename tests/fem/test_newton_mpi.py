@@ -6,12 +6,11 @@ case below and writes the rows (rank 0)."""
 from __future__ import annotations
 
 import json
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from conftest import run_script
 
 HERE = Path(__file__).resolve().parent
 
@@ -36,13 +35,7 @@ def _script(out: Path) -> None:
 
 
 def _run(tmp_path: Path, n: int) -> dict:
-    out = tmp_path / f"np{n}.json"
-    cmd = [sys.executable, str(Path(__file__)), str(out)]
-    if n > 1:
-        cmd = [shutil.which("mpirun"), "-n", str(n), *cmd]
-    r = subprocess.run(cmd, cwd=HERE.parents[1], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    return json.loads(out.read_text())
+    return run_script(__file__, tmp_path / f"np{n}.json", n)
 
 
 @pytest.mark.mpi
