@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from conftest import bar_case
@@ -222,6 +224,54 @@ def test_load_first_follows_the_same_curve_through_the_peak(plain_indirect):
     np.testing.assert_allclose(lam[post], ref, rtol=0, atol=1e-2 * peak)
     # load-controlled first steps: lambda exactly 0.05, then + 1.5 x 0.05 (grow after fast steps)
     assert lam[1] == 0.05 and lam[2] == pytest.approx(0.125, rel=1e-12)
+
+
+def test_load_retries_halve_under_load_control(plain_indirect, tmp_path):
+    """loading.load_retries = 3: after a failed load-controlled attempt the step is tried
+    again under load control with half the load increment (at most 3 times) before the monitor
+    takes over; a step that needed a retry does not grow the increment; the converged states
+    still lie on the plain indirect curve. (solver.max_iterations = 4 makes the large load
+    steps fail.)"""
+    d = run_case(_force_bar(["loading.targets=load", "loading.history=[0.0, 10.0]",
+                             "loading.load_first=true", "loading.load_increment=0.2",
+                             "loading.increment=1e-6", "loading.max_increment=4e-6",
+                             "loading.stop_fraction=0.05", "solver.max_iterations=4",
+                             "loading.load_retries=3", "output.residuals=true"] + FAST),
+                 tmp_path / "run")
+    attempts = [json.loads(line) for line in open(tmp_path / "run" / "residuals.jsonl")]
+    lam_of = {r["step"]: r["load_factor"] for r in d.rows}
+    retried = 0
+    for step in sorted({a["step"] for a in attempts} - {0}):
+        mine = [a for a in attempts if a["step"] == step]
+        lead = []
+        for a in mine:
+            if a["control"] != "load":
+                break
+            lead.append(a)
+        if not lead:
+            continue
+        assert len(lead) <= 4  # the first try and at most three retries
+        start = lam_of[step - 1]
+        dls = [a["lam"] - start for a in lead]
+        np.testing.assert_allclose(dls[1:], np.array(dls[:-1]) / 2.0, rtol=1e-9)
+        if len(lead) > 1 and lead[-1]["newton_converged"]:
+            retried += 1
+            nxt = [a for a in attempts if a["step"] == step + 1]
+            if nxt and nxt[0]["control"] == "load" and step + 1 in lam_of:
+                # no growth after a retry: the next step tries the same increment
+                assert nxt[0]["lam"] - lam_of[step] == pytest.approx(dls[-1], rel=1e-9)
+        if len(lead) < 4 and not lead[-1]["newton_converged"]:
+            # the monitor before the 3 retries only when the halved increment falls below
+            # 1e-3 x the segment's range (load control keeps failing there)
+            assert dls[-1] / 2.0 < 1e-3 * 10.0
+    assert retried >= 1
+    c0, l0 = _curve(plain_indirect)
+    k = int(np.argmax(l0))
+    c, lam = _curve(d)
+    pre = c <= c0[k]
+    ref = np.interp(c[pre], c0[: k + 1], l0[: k + 1])
+    np.testing.assert_allclose(lam[pre], ref, rtol=0, atol=1e-2 * l0[k])
+    assert d.limit_points and lam.max() == pytest.approx(l0[k], rel=2e-2)
 
 
 def test_load_first_increments_are_capped():

@@ -136,6 +136,10 @@ SCHEMA = {
                           "(load-factor increment load_increment, grown after fast steps, "
                           "halved after failures), under indirect control of the monitor only "
                           "when that fails (limit points) and past a limit point", bool),
+        "load_retries": Key(0, "load_first: halvings of the load increment tried under load "
+                            "control within a step before the monitor-controlled attempt (a step "
+                            "that needed one does not grow the increment); 0 = straight to the "
+                            "monitor", int, check=non_negative),
         "load_increment": Key(0.0, "load_first: first load-factor increment of a segment "
                               "(0 = 2 % of the segment's range)", float, check=non_negative),
         "max_load_increment": Key(0.0, "load_first: largest load-factor increment (0 = no "

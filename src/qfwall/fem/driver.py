@@ -30,6 +30,10 @@ segment there (e.g. unload), ``"follow"`` goes on along the descending branch.
 ``lambda + dlam`` toward the level (``dlam`` starts at ``load_increment``, grows by ``grow``
 after fast steps, halves after a failure), and only when that fails under indirect control
 of the monitor as above; past a limit point of the segment the monitor alone controls.
+``load_retries = N``: up to N halvings of ``dlam`` under load control within the step before
+the monitor-controlled attempt, and no growth after a step that needed one (h = 0.03 m wall,
+2.0 MN: a failed load step followed by a failed monitor attempt, 25-80 iterations each, where
+half the load increment converged in 2-4 iterations).
 Measured on the wall (h = 0.10, 1.55 MN): the monitor-controlled secant iteration stagnated
 where load-controlled steps converged in 1-4 iterations (crack snaps the monitor u9 - u10
 hardly sees), so the experiment's own control comes first.
@@ -470,26 +474,32 @@ class Driver:
         if sg.get("dlam_load") is None:
             sg["dlam_load"] = min(lc.get("load_increment") or 0.02 * abs(end - sg["lam0"]),
                                   largest)
-        dl = sg["dlam_load"]
-        if dl < 1e-3 * abs(end - sg["lam0"]):
-            return None  # load control keeps failing here: the monitor takes over
-        target = lam + direction * dl
-        last = (target - end) * direction >= -1e-12 * max(abs(end), dl)
-        if last:
-            target = end
-        res = self._step(target, None, sg["seg"])
-        cap = lc["max_damage_increment"]
-        if res.converged and cap and self._damage_increment() > cap:
-            res.converged = False  # e.g. snapped through the peak to a broken state
-            res.reason = f"damage increment > loading.max_damage_increment {cap}"
-        if res.converged:
-            if res.iterations <= lc["fast_iterations"]:
-                sg["dlam_load"] = min(dl * lc["grow"], largest)
-            return res, last
-        self._revert(snap)
-        sg["dlam_load"] = dl / 2.0
-        self.log(f"load control to lambda {target:.6g} failed ({res.reason}, {res.iterations} "
-                 f"iterations): monitor control; load increment {dl:.4g} -> {dl / 2:.4g}")
+        retries = lc.get("load_retries", 0)
+        for attempt in range(retries + 1):
+            dl = sg["dlam_load"]
+            if dl < 1e-3 * abs(end - sg["lam0"]):
+                return None  # load control keeps failing here: the monitor takes over
+            target = lam + direction * dl
+            last = (target - end) * direction >= -1e-12 * max(abs(end), dl)
+            if last:
+                target = end
+            res = self._step(target, None, sg["seg"])
+            cap = lc["max_damage_increment"]
+            if res.converged and cap and self._damage_increment() > cap:
+                res.converged = False  # e.g. snapped through the peak to a broken state
+                res.reason = f"damage increment > loading.max_damage_increment {cap}"
+            if res.converged:
+                # (with load_retries: no growth on a step that needed a retry, as a cut
+                # monitor-controlled step does not grow either)
+                if res.iterations <= lc["fast_iterations"] and attempt == 0:
+                    sg["dlam_load"] = min(dl * lc["grow"], largest)
+                return res, last
+            self._revert(snap)
+            sg["dlam_load"] = dl / 2.0
+            then = "load control again" if attempt < retries else "monitor control"
+            self.log(f"load control to lambda {target:.6g} failed ({res.reason}, "
+                     f"{res.iterations} iterations): {then}; load increment {dl:.4g} -> "
+                     f"{dl / 2:.4g}")
         return None
 
     def _track_limit(self, sg: dict, step: int, lam0: float, c0: float, lam: float,
