@@ -274,6 +274,45 @@ def test_load_retries_halve_under_load_control(plain_indirect, tmp_path):
     assert d.limit_points and lam.max() == pytest.approx(l0[k], rel=2e-2)
 
 
+def test_dissipation_path_through_the_peak():
+    """loading.monitor = "dissipation" (energy path parameter, Verhoosel et al. 2009): on a
+    force-loaded bar whose weak layer has a random eps0 (cracking before the peak), load
+    control up to where it fails, then the released energy tau advances by the increment:
+    every state lies on the curve traced by controlling the crack opening, the peak is
+    passed, and without closure or friction (a secant law) tau is the damage dissipation,
+    ending at G_F x the section."""
+    rnd = ["materials.weak.eps0_law=normal", "materials.weak.eps0_cv=0.15",
+           "loading.stop_fraction=0.05"]
+    ref = run_case(_force_bar(rnd + ["loading.increment=5e-7", "loading.max_increment=4e-6",
+                                     "loading.history=[0.0, 2e-4]"]), None)
+    d = run_case(_force_bar(rnd + ["loading.targets=load", "loading.history=[0.0, 10.0]",
+                                   "loading.load_first=true", "loading.load_increment=0.05",
+                                   "loading.increment=2e-4", "loading.max_increment=2e-3"],
+                            monitor="dissipation"), None)
+    w0, l0 = _curve(ref, "opening")
+    w, lam = _curve(d, "opening")
+    tau = np.array([r["control"] for r in d.rows])
+    wD = np.array([r["w_D_total"] for r in d.rows])
+    peak = l0.max()
+    assert np.all(np.diff(w0) > 0)
+    inside = (w >= w0[0]) & (w <= w0[-1])
+    np.testing.assert_allclose(lam[inside], np.interp(w[inside], w0, l0), rtol=0,
+                               atol=1e-2 * peak)
+    assert lam.max() == pytest.approx(peak, rel=1e-2)
+    assert d.limit_points and lam[-1] < 0.1 * peak
+    assert np.all(np.diff(tau) > -1e-12 * tau[-1])
+    np.testing.assert_allclose(tau, wD, rtol=0, atol=0.02 * wD[-1])
+    assert tau[-1] == pytest.approx(100.0 * 0.04**2, rel=0.03)  # G_F x A
+
+
+def test_dissipation_path_refuses_prescribed_displacements():
+    """The path parameter counts the work of forces only: a case loaded by a prescribed
+    displacement gets an error naming the key."""
+    case = bar_case(FAST + ["loading.control=indirect", "loading.monitor=dissipation"])
+    with pytest.raises(ValueError, match="loading.monitor = 'dissipation'"):
+        run_case(case, None)
+
+
 def test_load_first_increments_are_capped():
     """loading.max_load_increment bounds the grown load increments; the level is hit exactly."""
     d = run_case(_force_bar(["loading.targets=load", "loading.history=[0.0, 1.0]",

@@ -121,7 +121,11 @@ SCHEMA = {
         "control": Key("load", "load: the load factor follows history; indirect: the monitor "
                        "`loading.monitor` follows history and the load factor is an unknown",
                        str, choices=("load", "indirect")),
-        "monitor": Key("", "controlled monitor (indirect control)", str),
+        "monitor": Key("", "controlled monitor (indirect control): the name of a point or "
+                       "relative [[monitors]] entry, or 'dissipation' for the energy path "
+                       "parameter (Verhoosel et al. 2009; J; force loading; singular where "
+                       "nothing dissipates: with targets = load and load_first, see "
+                       "qfwall.fem.energy_control)", str),
         "targets": Key("control", "indirect control: control = the history gives monitor "
                        "values; load = the history gives load-factor levels, each step advances "
                        "the monitor in the direction that moves the load factor toward the next "

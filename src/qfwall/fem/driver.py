@@ -38,6 +38,12 @@ Measured on the wall (h = 0.10, 1.55 MN): the monitor-controlled secant iteratio
 where load-controlled steps converged in 1-4 iterations (crack snaps the monitor u9 - u10
 hardly sees), so the experiment's own control comes first.
 
+``monitor = "dissipation"`` (with load-level targets): the monitor-controlled attempts
+advance the energy released instead of a displacement (:mod:`qfwall.fem.energy_control`,
+increments in J), re-based at every commit, restart and step back; each such attempt starts
+from the secant extrapolation of the last two committed states (the constraint is singular
+at the committed state itself), so the first one after a restart or after step 0 has none.
+
 ``max_step_backs = N``: when a step fails even with the smallest increment, the driver may go
 back to the state before the last committed step (kept in memory: fields, material and
 rebar states, stepping bookkeeping) and redo that step with a quarter of its increment, at
@@ -65,6 +71,7 @@ import numpy as np
 from mpi4py import MPI
 
 from qfwall.cases.output import CurveWriter, RunLog, truncate_curves
+from qfwall.fem.energy_control import DissipationPath
 from qfwall.fem.newton import Control, Newton
 from qfwall.fem.output import FieldWriter, load_checkpoint, save_checkpoint
 from qfwall.fem.problem import Monitor, Problem
@@ -91,13 +98,20 @@ class Driver:
         if self.history.size < 2:
             raise ValueError(f"loading.history = {loading['history']!r}: give >= 2 vertices")
         self.control: Control | None = None
+        #: loading.monitor = "dissipation": the energy path parameter (re-based at commits)
+        self.path: DissipationPath | None = None
         if loading["control"] == "indirect":
             name = loading["monitor"]
-            if name not in problem.monitors or problem.monitors[name].kind == "reaction":
+            if name == DissipationPath.name and name not in problem.monitors:
+                self.path = DissipationPath(problem.system)
+                self.control = self.path.control
+            elif name not in problem.monitors or problem.monitors[name].kind == "reaction":
                 raise ValueError(f"loading.monitor = {name!r}: indirect control needs a point or "
-                                 f"relative monitor; defined: {', '.join(problem.monitors)}")
-            m = problem.monitors[name]
-            self.control = Control(m.rows, m.weights, 0.0)
+                                 f"relative monitor, or 'dissipation' (the energy path "
+                                 f"parameter); defined: {', '.join(problem.monitors)}")
+            else:
+                m = problem.monitors[name]
+                self.control = Control(m.rows, m.weights, 0.0)
         self.load_targets = self.control is not None and loading.get("targets") == "load"
         #: (step, lambda, monitor) of every limit point passed with load-level targets
         self.limit_points: list[tuple[int, float, float]] = []
@@ -129,6 +143,19 @@ class Driver:
     def _value(self, m: Monitor, arr: np.ndarray) -> float:
         return self.comm.allreduce(float(np.dot(m.weights, arr[m.rows])), op=MPI.SUM)
 
+    def _control_value(self, lam: float) -> float:
+        """The controlled quantity at the current fields: the monitor, or the dissipation
+        path parameter (which depends on the load factor too)."""
+        if self.path is not None:
+            return self.path.value(self.newton._u_sys(), lam)
+        return self._value(self.p.monitors[self.lc["monitor"]], self._u())
+
+    def _rebase(self, lam: float, cval: float) -> None:
+        """Committed state changed (commit, restart, step back): the dissipation path's
+        step starts there."""
+        if self.path is not None:
+            self.path.rebase(self.newton._u_sys(), lam, cval)
+
     def _u(self) -> np.ndarray:
         return self.p.u.x.array
 
@@ -143,7 +170,11 @@ class Driver:
         """``newton.step`` from the committed state, or from its secant extrapolation
         (``loading.predictor``); the fields must hold the committed state."""
         prev = self._prev
-        if prev is not None and self.lc.get("predictor", "none") == "secant" \
+        # the dissipation path always starts from the extrapolation: at the committed state
+        # its constraint is singular (secant unloading: d tau = 0 for every increment), so
+        # the first iteration needs a state that is loading; beta capped, not skipped
+        on_path = control is not None and self.path is not None
+        if prev is not None and (self.lc.get("predictor", "none") == "secant" or on_path) \
                 and (seg is None or prev[3] == seg):
             lam_n, c_n = self._now
             fields_p, lam_p, c_p, _ = prev
@@ -152,6 +183,8 @@ class Driver:
             else:
                 num, den = control.target - c_n, c_n - c_p
             beta = num / den if den != 0.0 else 0.0
+            if on_path:
+                beta = min(beta, self.lc.get("predictor_max", 2.0))
             if 0.0 < beta <= self.lc.get("predictor_max", 2.0):
                 for f, a_p in zip(self.p.system.fields, fields_p, strict=True):
                     x = f.x.array
@@ -215,6 +248,7 @@ class Driver:
             inc, peak, past_peak = meta["inc"], meta["peak"], bool(meta["past_peak"])
             self.s = meta.get("s", 1.0)
             self.log(f"restart from checkpoint at step {step} (load factor {lam:.6g})")
+            self._rebase(lam, cval)
             append = True
             if rank == 0:
                 truncate_curves(out / "curves.csv", step)
@@ -249,7 +283,8 @@ class Driver:
                     raise RunFailed(f"initial (prestress) step failed: {res.reason}")
                 self._commit()
                 cval = float(self.history[0]) if self.control is None else \
-                    self._value(p.monitors[lc["monitor"]], self._u())
+                    (0.0 if self.path is not None else self._control_value(res.lam))
+                self._rebase(res.lam, cval)
                 emit(self._row(0, res.lam, cval, res.iterations, 0))
             nseg = self.history.size - 1
             sg = self._segment(lam, 0) if self.load_targets else None
@@ -315,6 +350,7 @@ class Driver:
                     step, seg, lam, cval, inc, peak, past_peak, sg = (
                         b["step"], b["seg"], b["lam"], b["cval"], b["inc"], b["peak"],
                         b["past_peak"], b["sg"])
+                    self._rebase(lam, cval)
                     continue
                 if before is not None:
                     before["fields"] = snap
@@ -327,6 +363,7 @@ class Driver:
                 lam_prev, c_prev = lam, cval
                 lam, cval = res.lam, target
                 self._now = (lam, cval)
+                self._rebase(lam, cval)
                 if last:
                     seg += 1
                 row = self._row(step, lam, cval, res.iterations, cuts)
@@ -421,8 +458,7 @@ class Driver:
         pred = lam + slope * mdir * inc if slope is not None else None
         first = self._load_first(sg, lam, end, direction, snap)
         if first is not None:
-            return first[0], self._value(self.p.monitors[self.lc["monitor"]], self._u()), \
-                first[1], inc
+            return first[0], self._control_value(first[0].lam), first[1], inc
         if pred is None or (pred - end) * direction < 0:
             ctrl.target = cval + mdir * inc
             res = self._step(lam, ctrl, sg["seg"])
@@ -449,7 +485,7 @@ class Driver:
         if not sg["land_failed"] or abs(end - lam) <= 0.02 * abs(end - sg["lam0"]):
             res = self._step(end, None, sg["seg"])
             if res.converged:
-                return res, self._value(self.p.monitors[self.lc["monitor"]], self._u()), True, inc
+                return res, self._control_value(res.lam), True, inc
             self._revert(snap)
             sg["land_failed"] = True
             self.log(f"load-level targets: landing on {end:g} under load control failed "

@@ -8,7 +8,10 @@ One load step (:func:`newton_step`) from the committed state:
   unknown and the constraint ``c . u = tau`` (``c`` a linear combination of dofs, e.g. the
   relative displacement of two points) closes the system. Per iteration two solves with one
   factorisation: ``A du_I = -R`` and ``A du_II = f_ref`` (Dirichlet rows ``g_ref``), then
-  ``d lambda = (tau - c.(u + du_I)) / c.du_II`` and ``du = du_I + d lambda du_II``.
+  ``d lambda = (tau - c.(u + du_I)) / c.du_II`` and ``du = du_I + d lambda du_II``; a
+  constraint with a load-factor term, ``c . u + a lambda + b = tau`` (the dissipation path
+  parameter, :mod:`qfwall.fem.energy_control`), gives
+  ``d lambda = (tau - c.(u + du_I) - a lambda - b) / (c.du_II + a)``.
 
 Convergence: ``||R_free|| <= max(rtol * scale, atol)`` where ``scale`` is the largest of the
 reaction norm (residual on constrained rows) and the external force norm; iterations are
@@ -106,11 +109,15 @@ class NewtonOptions:
 
 @dataclass
 class Control:
-    """Indirect control: ``sum(weights * u[rows]) = target`` (system-local owned rows)."""
+    """Indirect control: ``sum(weights * u[rows]) + lam_weight * lambda + offset = target``
+    (system-local owned rows; ``lam_weight`` and ``offset`` are 0 for a displacement
+    monitor, not for the dissipation path parameter of :mod:`qfwall.fem.energy_control`)."""
 
     rows: np.ndarray
     weights: np.ndarray
     target: float = 0.0
+    lam_weight: float = 0.0
+    offset: float = 0.0
 
 
 @dataclass
@@ -367,9 +374,10 @@ class Newton:
             du = s.du[0]
             dlam = 0.0
             if control is not None:
-                c_u = self._cdot(control, self._u_sys())
+                c_u = self._cdot(control, self._u_sys()) + control.lam_weight * lam \
+                    + control.offset
                 c1 = self._cdot(control, s.du[0].array_r)
-                c2 = self._cdot(control, s.du[1].array_r)
+                c2 = self._cdot(control, s.du[1].array_r) + control.lam_weight
                 if c2 == 0.0:
                     return StepResult(False, it, lam, res, "control quantity insensitive to load")
                 dlam = (control.target - c_u - c1) / c2

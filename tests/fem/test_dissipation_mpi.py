@@ -1,0 +1,50 @@
+"""The dissipation path parameter (loading.monitor = "dissipation") on 1 and 2 ranks.
+
+Also a script: ``[mpirun -n N] python3 tests/fem/test_dissipation_mpi.py OUT.json`` runs the
+case below and writes the rows (rank 0)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import run_script
+
+HERE = Path(__file__).resolve().parent
+
+SETS = ["materials.weak.eps0_law=normal", "materials.weak.eps0_cv=0.15",
+        "loading.stop_fraction=0.5", "loading.targets=load", "loading.history=[0.0, 10.0]",
+        "loading.load_first=true", "loading.load_increment=0.05", "loading.increment=2e-4",
+        "loading.max_increment=2e-3"]
+
+
+def _script(out: Path) -> None:
+    from mpi4py import MPI
+    from test_loading import _force_bar
+
+    from qfwall.cases.run import run_case
+
+    d = run_case(_force_bar(SETS, monitor="dissipation"), None)
+    if MPI.COMM_WORLD.rank == 0:
+        out.write_text(json.dumps({"rows": d.rows}))
+
+
+@pytest.mark.mpi
+def test_dissipation_path_same_curve_on_one_and_two_ranks(tmp_path):
+    """tau and its weights reduce over ranks (the random eps0 is keyed by global cell):
+    the same steps, load factors and tau through the peak into softening."""
+    a = run_script(__file__, tmp_path / "np1.json", 1)["rows"]
+    b = run_script(__file__, tmp_path / "np2.json", 2)["rows"]
+    assert len(a) == len(b)
+    lam = [r["load_factor"] for r in a]
+    assert lam[-1] < 0.6 * max(lam) and a[-1]["w_D_total"] > 0.0
+    for x, y in zip(a, b, strict=True):
+        assert y["load_factor"] == pytest.approx(x["load_factor"], abs=1e-6 * max(lam))
+        assert y["control"] == pytest.approx(x["control"], rel=1e-6, abs=1e-12)
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(HERE))
+    _script(Path(sys.argv[1]))
