@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 
 import numpy as np
@@ -303,6 +304,58 @@ def test_dissipation_path_through_the_peak():
     assert np.all(np.diff(tau) > -1e-12 * tau[-1])
     np.testing.assert_allclose(tau, wD, rtol=0, atol=0.02 * wD[-1])
     assert tau[-1] == pytest.approx(100.0 * 0.04**2, rel=0.03)  # G_F x A
+
+
+def test_arc_length_path_through_the_peak():
+    """loading.monitor = "arc_length" (updated normal plane, Riks/Ramm): the same random bar
+    as above, load control until it fails, then the projection of the displacements on the
+    last increment advances: the states lie on the opening-controlled curve, the peak is
+    passed and the crack band softens to the end (damage energy G_F x the section)."""
+    rnd = ["materials.weak.eps0_law=normal", "materials.weak.eps0_cv=0.15",
+           "loading.stop_fraction=0.05"]
+    ref = run_case(_force_bar(rnd + ["loading.increment=5e-7", "loading.max_increment=4e-6",
+                                     "loading.history=[0.0, 2e-4]"]), None)
+    d = run_case(_force_bar(rnd + ["loading.targets=load", "loading.history=[0.0, 10.0]",
+                                   "loading.load_first=true", "loading.load_increment=0.2",
+                                   "loading.increment=1e-7", "loading.max_increment=1e-6"],
+                            monitor="arc_length"), None)
+    w0, l0 = _curve(ref, "opening")
+    w, lam = _curve(d, "opening")
+    s = np.array([r["control"] for r in d.rows])
+    peak = l0.max()
+    inside = (w >= w0[0]) & (w <= w0[-1])
+    # (2 %: near the peak the four cells of the weak layer soften one after the other, and
+    # the large arc-length steps cross those turns by a slightly other sequence)
+    np.testing.assert_allclose(lam[inside], np.interp(w[inside], w0, l0), rtol=0,
+                               atol=2e-2 * peak)
+    assert lam.max() == pytest.approx(peak, rel=1e-2)
+    assert d.limit_points and lam[-1] < 0.1 * peak
+    assert np.all(np.diff(s[1:]) > 0)  # the path parameter only advances
+    assert d.rows[-1]["w_D_total"] == pytest.approx(100.0 * 0.04**2, rel=0.05)
+
+
+def test_arc_length_restart_reproduces_the_run(tmp_path):
+    """The checkpoint holds the state before the last one too (the arc length's direction,
+    the secant predictor's base): a run stopped at step 12 (past the peak, under arc-length
+    control) and restarted gives the uninterrupted run's curve."""
+    sets = ["materials.weak.eps0_law=normal", "materials.weak.eps0_cv=0.15",
+            "loading.stop_fraction=0.3", "loading.targets=load", "loading.history=[0.0, 10.0]",
+            "loading.load_first=true", "loading.load_increment=0.2", "loading.increment=1e-7",
+            "loading.max_increment=1e-6", "output.checkpoint_every=4"]
+    run_case(_force_bar(sets, monitor="arc_length"), tmp_path / "full")
+    run_case(_force_bar(sets + ["loading.max_steps=12"], monitor="arc_length"), tmp_path / "cut")
+    run_case(_force_bar(sets, monitor="arc_length"), tmp_path / "cut", restart=True)
+
+    def rows(d):
+        with open(d / "curves.csv") as f:
+            return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+    a, b = rows(tmp_path / "full"), rows(tmp_path / "cut")
+    assert len(a) == len(b) > 16
+    assert min(r["load_factor"] for r in a[12:]) < 0.9 * max(r["load_factor"] for r in a)
+    for k in ("load_factor", "control", "w_D_total", "u_end"):
+        x, y = np.array([r[k] for r in a]), np.array([r[k] for r in b])
+        np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-12 * np.abs(x).max())
 
 
 def test_dissipation_path_refuses_prescribed_displacements():

@@ -71,6 +71,7 @@ import numpy as np
 from mpi4py import MPI
 
 from qfwall.cases.output import CurveWriter, RunLog, truncate_curves
+from qfwall.fem.arc_length import ArcLengthPath
 from qfwall.fem.energy_control import DissipationPath
 from qfwall.fem.newton import Control, Newton
 from qfwall.fem.output import FieldWriter, load_checkpoint, save_checkpoint
@@ -99,16 +100,18 @@ class Driver:
             raise ValueError(f"loading.history = {loading['history']!r}: give >= 2 vertices")
         self.control: Control | None = None
         #: loading.monitor = "dissipation": the energy path parameter (re-based at commits)
-        self.path: DissipationPath | None = None
+        self.path: DissipationPath | ArcLengthPath | None = None
         if loading["control"] == "indirect":
             name = loading["monitor"]
-            if name == DissipationPath.name and name not in problem.monitors:
-                self.path = DissipationPath(problem.system)
+            paths = {DissipationPath.name: DissipationPath, ArcLengthPath.name: ArcLengthPath}
+            if name in paths and name not in problem.monitors:
+                self.path = paths[name](problem.system)
                 self.control = self.path.control
             elif name not in problem.monitors or problem.monitors[name].kind == "reaction":
                 raise ValueError(f"loading.monitor = {name!r}: indirect control needs a point or "
-                                 f"relative monitor, or 'dissipation' (the energy path "
-                                 f"parameter); defined: {', '.join(problem.monitors)}")
+                                 f"relative monitor, 'dissipation' (the energy path "
+                                 f"parameter) or 'arc_length'; defined: "
+                                 f"{', '.join(problem.monitors)}")
             else:
                 m = problem.monitors[name]
                 self.control = Control(m.rows, m.weights, 0.0)
@@ -154,7 +157,11 @@ class Driver:
         """Committed state changed (commit, restart, step back): the dissipation path's
         step starts there."""
         if self.path is not None:
-            self.path.rebase(self.newton._u_sys(), lam, cval)
+            prev = None
+            if self._prev is not None:
+                s = self.p.system
+                prev = np.concatenate([a[: s.n_owned[k]] for k, a in enumerate(self._prev[0])])
+            self.path.rebase(self.newton._u_sys(), lam, cval, prev)
 
     def _u(self) -> np.ndarray:
         return self.p.u.x.array
@@ -173,7 +180,7 @@ class Driver:
         # the dissipation path always starts from the extrapolation: at the committed state
         # its constraint is singular (secant unloading: d tau = 0 for every increment), so
         # the first iteration needs a state that is loading; beta capped, not skipped
-        on_path = control is not None and self.path is not None
+        on_path = control is not None and isinstance(self.path, DissipationPath)
         if prev is not None and (self.lc.get("predictor", "none") == "secant" or on_path) \
                 and (seg is None or prev[3] == seg):
             lam_n, c_n = self._now
@@ -244,10 +251,15 @@ class Driver:
         append = False
         if restart:
             meta = load_checkpoint(ckpt, p, self.couplings)
+            prev_fields = meta.pop("prev_fields", None)
             step, seg, lam, cval = int(meta["step"]), int(meta["seg"]), meta["lam"], meta["c"]
             inc, peak, past_peak = meta["inc"], meta["peak"], bool(meta["past_peak"])
             self.s = meta.get("s", 1.0)
             self.log(f"restart from checkpoint at step {step} (load factor {lam:.6g})")
+            if prev_fields is not None and "prev_lam" in meta:
+                self._prev = (prev_fields, meta["prev_lam"], meta["prev_c"],
+                              int(meta["prev_seg"]))
+            self._now = (lam, cval)
             self._rebase(lam, cval)
             append = True
             if rank == 0:
@@ -288,6 +300,16 @@ class Driver:
                 emit(self._row(0, res.lam, cval, res.iterations, 0))
             nseg = self.history.size - 1
             sg = self._segment(lam, 0) if self.load_targets else None
+            if restart and sg is not None:
+                sg = self._segment(lam, seg)
+                for k in sg:  # the segment's bookkeeping as checkpointed (NaN = None)
+                    if f"sg_{k}" in meta:
+                        v = meta[f"sg_{k}"]
+                        sg[k] = None if np.isnan(v) else (
+                            bool(v) if isinstance(sg[k], bool) else
+                            int(v) if k in ("seg", "ext_step") else v)
+                if "sg_dlam_load" in meta and not np.isnan(meta["sg_dlam_load"]):
+                    sg["dlam_load"] = meta["sg_dlam_load"]
             while seg < nseg:
                 if lc["max_steps"] and step >= lc["max_steps"]:
                     self.log(f"stop: loading.max_steps = {lc['max_steps']} reached")
@@ -383,9 +405,17 @@ class Driver:
                     past_peak = True
                 every = oc["checkpoint_every"]
                 if ckpt is not None and every and step % every == 0:
-                    save_checkpoint(ckpt, p, self.couplings,
-                                    {"step": step, "seg": seg, "lam": lam, "c": cval, "inc": inc,
-                                     "peak": peak, "past_peak": past_peak, "s": self.s})
+                    meta = {"step": step, "seg": seg, "lam": lam, "c": cval, "inc": inc,
+                            "peak": peak, "past_peak": past_peak, "s": self.s}
+                    if sg is not None:
+                        meta.update({f"sg_{k}": np.nan if v is None else float(v)
+                                     for k, v in sg.items()})
+                    pf = None
+                    if self._prev is not None:
+                        pf = self._prev[0]
+                        meta.update(prev_lam=self._prev[1], prev_c=self._prev[2],
+                                    prev_seg=self._prev[3])
+                    save_checkpoint(ckpt, p, self.couplings, meta, pf)
                 if lc["stop_fraction"] > 0 and past_peak and r < lc["stop_fraction"] * peak:
                     self.log(f"stop: |reaction| {r:.4g} < {lc['stop_fraction']} x peak {peak:.4g}")
                     break
@@ -465,7 +495,8 @@ class Driver:
             if not res.converged:
                 return res, ctrl.target, False, inc
             moved = (res.lam - lam) * direction
-            if sg["first"] and not sg["flipped"] and moved < 0:
+            # (not on a path: its parameter grows along the path whichever way lambda goes)
+            if sg["first"] and not sg["flipped"] and moved < 0 and self.path is None:
                 # the monitor decreases as lambda grows: flip s and redo the step
                 self._revert(snap)
                 sg["flipped"] = True

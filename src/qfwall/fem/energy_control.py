@@ -55,7 +55,8 @@ class DissipationPath:
         f = s.f_fixed.array_r[:n] + lam * s.f_ref.array_r[:n]
         return f + lam * (s.f_pos if lam >= 0.0 else s.f_neg).array_r[:n]
 
-    def rebase(self, u_sys: np.ndarray, lam: float, tau: float) -> None:
+    def rebase(self, u_sys: np.ndarray, lam: float, tau: float,
+               u_prev: np.ndarray | None = None) -> None:
         """Make the committed state ``(u_sys, lam)`` the step's start, where ``tau`` holds."""
         comm = self.sys.comm
         c = self.control

@@ -137,11 +137,16 @@ def _point_keys(problem) -> np.ndarray:
     return np.stack([np.repeat(cells, q.nq), np.tile(np.arange(q.nq), q.num_cells)], axis=1)
 
 
-def save_checkpoint(path: Path, problem, couplings, meta: dict) -> None:
+def save_checkpoint(path: Path, problem, couplings, meta: dict,
+                    prev: list[np.ndarray] | None = None) -> None:
     """Per-rank ``checkpoint_r<rank>.npz``: fields, committed state, driver ``meta``, and the
-    keys (dof coordinates, original cell indices) that restore them on another partition."""
+    keys (dof coordinates, original cell indices) that restore them on another partition;
+    ``prev``: the fields of the committed state before (the secant predictor's and the arc
+    length's last increment), restored by :func:`load_checkpoint` as ``meta["prev_fields"]``."""
     s = problem.system
     data = {f"field{k}": f.x.array.copy() for k, f in enumerate(s.fields)}
+    for k, a in enumerate(prev or []):
+        data[f"prev{k}"] = a
     for k, f in enumerate(s.fields):
         data[f"key{k}"] = coordinate_keys(f.function_space.tabulate_dof_coordinates())
     data["state"] = problem.state.state
@@ -182,17 +187,24 @@ def load_checkpoint(path: Path, problem, couplings) -> dict:
     data = np.load(path) if path.is_file() else None  # (more ranks than the checkpoint's)
     same = comm.allreduce(bool(data is not None and _same_layout(data, problem)), op=MPI.LAND)
     s = problem.system
+    prev = None
     if same:
         for k, f in enumerate(s.fields):
             f.x.array[:] = data[f"field{k}"]
+        if "prev0" in data.files:
+            prev = [data[f"prev{k}"].copy() for k in range(len(s.fields))]
         problem.state.state[:] = data["state"]
         problem.state.trial[:] = data["state"]
         for c in couplings:
             prefix = f"c_{c.name}_"
             c.restore({k[len(prefix):]: data[k] for k in data.files if k.startswith(prefix)})
     else:
-        data = _remap(path, problem, couplings)
-    return dict(zip([str(k) for k in data["meta_keys"]], data["meta_values"].tolist(), strict=True))
+        data, prev = _remap(path, problem, couplings)
+    meta = dict(zip([str(k) for k in data["meta_keys"]], data["meta_values"].tolist(),
+                    strict=True))
+    if prev is not None:
+        meta["prev_fields"] = prev
+    return meta
 
 
 def _remap(path: Path, problem, couplings):
@@ -205,6 +217,8 @@ def _remap(path: Path, problem, couplings):
                          "with the same partition")
     files = [np.load(path.parent / f"checkpoint_r{r}.npz") for r in range(n)]
     s = problem.system
+    has_prev = all("prev0" in d.files for d in files)
+    prev = [] if has_prev else None
     for k, f in enumerate(s.fields):
         bs = f.function_space.dofmap.index_map_bs
         keys = np.concatenate([d[f"key{k}"] for d in files])
@@ -212,6 +226,9 @@ def _remap(path: Path, problem, couplings):
         idx = key_map(keys, coordinate_keys(f.function_space.tabulate_dof_coordinates()),
                       f"dofs of field {k}")
         f.x.array[:] = vals[idx].ravel()
+        if has_prev:
+            pv = np.concatenate([d[f"prev{k}"].reshape(-1, bs) for d in files])
+            prev.append(pv[idx].ravel())
     keys = np.concatenate([d["state_key"] for d in files])
     vals = np.concatenate([d["state"] for d in files])
     st = vals[key_map(keys, _point_keys(problem), "quadrature points")]
@@ -221,4 +238,4 @@ def _remap(path: Path, problem, couplings):
         prefix = f"c_{c.name}_"
         c.restore_from_ranks([{k[len(prefix):]: d[k] for k in d.files if k.startswith(prefix)}
                               for d in files])
-    return first
+    return first, prev
