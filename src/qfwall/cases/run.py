@@ -122,7 +122,9 @@ SCHEMA = {
                        "`loading.monitor` follows history and the load factor is an unknown",
                        str, choices=("load", "indirect")),
         "monitor": Key("", "controlled monitor (indirect control): the name of a point or "
-                       "relative [[monitors]] entry, or 'dissipation' for the energy path "
+                       "relative [[monitors]] entry; 'arc_length' (updated normal plane: "
+                       "the RMS projection of the displacements on the last increment, m; "
+                       "qfwall.fem.arc_length); or 'dissipation' for the energy path "
                        "parameter (Verhoosel et al. 2009; J; force loading; singular where "
                        "nothing dissipates: with targets = load and load_first, see "
                        "qfwall.fem.energy_control)", str),

@@ -38,6 +38,10 @@ Measured on the wall (h = 0.10, 1.55 MN): the monitor-controlled secant iteratio
 where load-controlled steps converged in 1-4 iterations (crack snaps the monitor u9 - u10
 hardly sees), so the experiment's own control comes first.
 
+``monitor = "arc_length"``: the monitor-controlled attempts advance the projection of the
+displacements on the last committed increment (:mod:`qfwall.fem.arc_length`), re-based at
+every commit like the dissipation path below.
+
 ``monitor = "dissipation"`` (with load-level targets): the monitor-controlled attempts
 advance the energy released instead of a displacement (:mod:`qfwall.fem.energy_control`,
 increments in J), re-based at every commit, restart and step back; each such attempt starts
