@@ -46,7 +46,8 @@ every commit like the dissipation path below.
 advance the energy released instead of a displacement (:mod:`qfwall.fem.energy_control`,
 increments in J), re-based at every commit, restart and step back; each such attempt starts
 from the secant extrapolation of the last two committed states (the constraint is singular
-at the committed state itself), so the first one after a restart or after step 0 has none.
+at the committed state itself), so the first one after step 0 (or after a restart from a
+checkpoint without the state before) has none.
 
 ``max_step_backs = N``: when a step fails even with the smallest increment, the driver may go
 back to the state before the last committed step (kept in memory: fields, material and
@@ -103,7 +104,8 @@ class Driver:
         if self.history.size < 2:
             raise ValueError(f"loading.history = {loading['history']!r}: give >= 2 vertices")
         self.control: Control | None = None
-        #: loading.monitor = "dissipation": the energy path parameter (re-based at commits)
+        #: loading.monitor = "dissipation" / "arc_length": the path parameter (re-based at
+        #: commits, restarts and step-backs)
         self.path: DissipationPath | ArcLengthPath | None = None
         if loading["control"] == "indirect":
             name = loading["monitor"]
@@ -151,15 +153,15 @@ class Driver:
         return self.comm.allreduce(float(np.dot(m.weights, arr[m.rows])), op=MPI.SUM)
 
     def _control_value(self, lam: float) -> float:
-        """The controlled quantity at the current fields: the monitor, or the dissipation
-        path parameter (which depends on the load factor too)."""
+        """The controlled quantity at the current fields: the monitor, or the path
+        parameter (the dissipation path's depends on the load factor too)."""
         if self.path is not None:
             return self.path.value(self.newton._u_sys(), lam)
         return self._value(self.p.monitors[self.lc["monitor"]], self._u())
 
     def _rebase(self, lam: float, cval: float) -> None:
-        """Committed state changed (commit, restart, step back): the dissipation path's
-        step starts there."""
+        """Committed state changed (commit, restart, step back): the path's next step
+        starts there (its direction from the state before, ``self._prev``)."""
         if self.path is not None:
             prev = None
             if self._prev is not None:
