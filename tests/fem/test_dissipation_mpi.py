@@ -14,19 +14,18 @@ from conftest import run_script
 
 HERE = Path(__file__).resolve().parent
 
-SETS = ["materials.weak.eps0_law=normal", "materials.weak.eps0_cv=0.15",
-        "loading.stop_fraction=0.5", "loading.targets=load", "loading.history=[0.0, 10.0]",
+SETS = ["loading.stop_fraction=0.5", "loading.targets=load", "loading.history=[0.0, 10.0]",
         "loading.load_first=true", "loading.load_increment=0.05", "loading.increment=2e-4",
         "loading.max_increment=2e-3"]
 
 
 def _script(out: Path) -> None:
     from mpi4py import MPI
-    from test_loading import _force_bar
+    from test_loading import RANDOM_WEAK, _force_bar
 
     from qfwall.cases.run import run_case
 
-    d = run_case(_force_bar(SETS, monitor="dissipation"), None)
+    d = run_case(_force_bar(RANDOM_WEAK + SETS, monitor="dissipation"), None)
     if MPI.COMM_WORLD.rank == 0:
         out.write_text(json.dumps({"rows": d.rows}))
 

@@ -275,22 +275,34 @@ def test_load_retries_halve_under_load_control(plain_indirect, tmp_path):
     assert d.limit_points and lam.max() == pytest.approx(l0[k], rel=2e-2)
 
 
-def test_dissipation_path_through_the_peak():
+#: the bar's weak layer with a random eps0: its four cells crack one after the other before
+#: the peak, so a path parameter has something to follow there
+RANDOM_WEAK = ["materials.weak.eps0_law=normal", "materials.weak.eps0_cv=0.15"]
+
+
+@pytest.fixture(scope="module")
+def random_ref():
+    """The random-layer bar under plain indirect control of u_end (its opening curve is the
+    reference of the path parameters)."""
+    return run_case(_force_bar(RANDOM_WEAK + ["loading.stop_fraction=0.05",
+                                              "loading.increment=5e-7",
+                                              "loading.max_increment=4e-6",
+                                              "loading.history=[0.0, 2e-4]"]), None)
+
+
+def test_dissipation_path_through_the_peak(random_ref):
     """loading.monitor = "dissipation" (energy path parameter, Verhoosel et al. 2009): on a
     force-loaded bar whose weak layer has a random eps0 (cracking before the peak), load
     control up to where it fails, then the released energy tau advances by the increment:
     every state lies on the curve traced by controlling the crack opening, the peak is
     passed, and without closure or friction (a secant law) tau is the damage dissipation,
     ending at G_F x the section."""
-    rnd = ["materials.weak.eps0_law=normal", "materials.weak.eps0_cv=0.15",
-           "loading.stop_fraction=0.05"]
-    ref = run_case(_force_bar(rnd + ["loading.increment=5e-7", "loading.max_increment=4e-6",
-                                     "loading.history=[0.0, 2e-4]"]), None)
+    rnd = RANDOM_WEAK + ["loading.stop_fraction=0.05"]
     d = run_case(_force_bar(rnd + ["loading.targets=load", "loading.history=[0.0, 10.0]",
                                    "loading.load_first=true", "loading.load_increment=0.05",
                                    "loading.increment=2e-4", "loading.max_increment=2e-3"],
                             monitor="dissipation"), None)
-    w0, l0 = _curve(ref, "opening")
+    w0, l0 = _curve(random_ref, "opening")
     w, lam = _curve(d, "opening")
     tau = np.array([r["control"] for r in d.rows])
     wD = np.array([r["w_D_total"] for r in d.rows])
@@ -306,20 +318,17 @@ def test_dissipation_path_through_the_peak():
     assert tau[-1] == pytest.approx(100.0 * 0.04**2, rel=0.03)  # G_F x A
 
 
-def test_arc_length_path_through_the_peak():
+def test_arc_length_path_through_the_peak(random_ref):
     """loading.monitor = "arc_length" (updated normal plane, Riks/Ramm): the same random bar
     as above, load control until it fails, then the projection of the displacements on the
     last increment advances: the states lie on the opening-controlled curve, the peak is
     passed and the crack band softens to the end (damage energy G_F x the section)."""
-    rnd = ["materials.weak.eps0_law=normal", "materials.weak.eps0_cv=0.15",
-           "loading.stop_fraction=0.05"]
-    ref = run_case(_force_bar(rnd + ["loading.increment=5e-7", "loading.max_increment=4e-6",
-                                     "loading.history=[0.0, 2e-4]"]), None)
+    rnd = RANDOM_WEAK + ["loading.stop_fraction=0.05"]
     d = run_case(_force_bar(rnd + ["loading.targets=load", "loading.history=[0.0, 10.0]",
                                    "loading.load_first=true", "loading.load_increment=0.2",
                                    "loading.increment=1e-7", "loading.max_increment=1e-6"],
                             monitor="arc_length"), None)
-    w0, l0 = _curve(ref, "opening")
+    w0, l0 = _curve(random_ref, "opening")
     w, lam = _curve(d, "opening")
     s = np.array([r["control"] for r in d.rows])
     peak = l0.max()
@@ -338,10 +347,10 @@ def test_arc_length_restart_reproduces_the_run(tmp_path):
     """The checkpoint holds the state before the last one too (the arc length's direction,
     the secant predictor's base): a run stopped at step 12 (past the peak, under arc-length
     control) and restarted gives the uninterrupted run's curve."""
-    sets = ["materials.weak.eps0_law=normal", "materials.weak.eps0_cv=0.15",
-            "loading.stop_fraction=0.3", "loading.targets=load", "loading.history=[0.0, 10.0]",
-            "loading.load_first=true", "loading.load_increment=0.2", "loading.increment=1e-7",
-            "loading.max_increment=1e-6", "output.checkpoint_every=4"]
+    sets = RANDOM_WEAK + [
+        "loading.stop_fraction=0.3", "loading.targets=load", "loading.history=[0.0, 10.0]",
+        "loading.load_first=true", "loading.load_increment=0.2", "loading.increment=1e-7",
+        "loading.max_increment=1e-6", "output.checkpoint_every=4"]
     run_case(_force_bar(sets, monitor="arc_length"), tmp_path / "full")
     run_case(_force_bar(sets + ["loading.max_steps=12"], monitor="arc_length"), tmp_path / "cut")
     run_case(_force_bar(sets, monitor="arc_length"), tmp_path / "cut", restart=True)

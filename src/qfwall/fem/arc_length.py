@@ -45,10 +45,5 @@ class ArcLengthPath:
             du = u_sys[:n0] - u_prev[:n0]
             norm = np.sqrt(self.sys.comm.allreduce(float(du @ du), op=MPI.SUM))
             c.weights[:] = du / (norm * np.sqrt(self.n_u)) if norm > 0.0 else 0.0
-        wu = self.sys.comm.allreduce(float(c.weights @ u_sys[:n0]), op=MPI.SUM)
-        c.offset = s - wu
-
-    def value(self, u_sys: np.ndarray, lam: float) -> float:
-        c = self.control
-        return self.sys.comm.allreduce(float(c.weights @ u_sys[: c.rows.size]),
-                                       op=MPI.SUM) + c.offset
+        c.offset = 0.0
+        c.offset = s - c.value(self.sys.comm, u_sys, lam)

@@ -155,18 +155,13 @@ class Driver:
     def _control_value(self, lam: float) -> float:
         """The controlled quantity at the current fields: the monitor, or the path
         parameter (the dissipation path's depends on the load factor too)."""
-        if self.path is not None:
-            return self.path.value(self.newton._u_sys(), lam)
-        return self._value(self.p.monitors[self.lc["monitor"]], self._u())
+        return self.control.value(self.comm, self.newton._u_sys(), lam)
 
     def _rebase(self, lam: float, cval: float) -> None:
         """Committed state changed (commit, restart, step back): the path's next step
         starts there (its direction from the state before, ``self._prev``)."""
         if self.path is not None:
-            prev = None
-            if self._prev is not None:
-                s = self.p.system
-                prev = np.concatenate([a[: s.n_owned[k]] for k, a in enumerate(self._prev[0])])
+            prev = None if self._prev is None else self.p.system.owned(self._prev[0])
             self.path.rebase(self.newton._u_sys(), lam, cval, prev)
 
     def _u(self) -> np.ndarray:
@@ -305,17 +300,14 @@ class Driver:
                 self._rebase(res.lam, cval)
                 emit(self._row(0, res.lam, cval, res.iterations, 0))
             nseg = self.history.size - 1
-            sg = self._segment(lam, 0) if self.load_targets else None
+            sg = self._segment(lam, seg) if self.load_targets else None
             if restart and sg is not None:
-                sg = self._segment(lam, seg)
-                for k in sg:  # the segment's bookkeeping as checkpointed (NaN = None)
-                    if f"sg_{k}" in meta:
-                        v = meta[f"sg_{k}"]
-                        sg[k] = None if np.isnan(v) else (
-                            bool(v) if isinstance(sg[k], bool) else
+                for key, v in meta.items():  # the segment's bookkeeping as checkpointed
+                    if key.startswith("sg_"):
+                        k = key[3:]
+                        sg[k] = None if np.isnan(v) else (  # (NaN = None)
+                            bool(v) if isinstance(sg.get(k), bool) else
                             int(v) if k in ("seg", "ext_step") else v)
-                if "sg_dlam_load" in meta and not np.isnan(meta["sg_dlam_load"]):
-                    sg["dlam_load"] = meta["sg_dlam_load"]
             while seg < nseg:
                 if lc["max_steps"] and step >= lc["max_steps"]:
                     self.log(f"stop: loading.max_steps = {lc['max_steps']} reached")

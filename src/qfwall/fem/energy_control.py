@@ -49,26 +49,13 @@ class DissipationPath:
         n = int(system.own_off[-1])
         self.control = Control(np.arange(n), np.zeros(n), 0.0)
 
-    def _f_ext(self, lam: float) -> np.ndarray:
-        s = self.sys
-        n = int(s.own_off[-1])
-        f = s.f_fixed.array_r[:n] + lam * s.f_ref.array_r[:n]
-        return f + lam * (s.f_pos if lam >= 0.0 else s.f_neg).array_r[:n]
-
     def rebase(self, u_sys: np.ndarray, lam: float, tau: float,
                u_prev: np.ndarray | None = None) -> None:
         """Make the committed state ``(u_sys, lam)`` the step's start, where ``tau`` holds."""
-        comm = self.sys.comm
-        c = self.control
-        c.weights[:] = 0.5 * self._f_ext(lam)
-        fref_u = comm.allreduce(float(np.dot(self.sys.load_direction(lam).array_r[: u_sys.size],
-                                             u_sys)), op=MPI.SUM)
-        c.lam_weight = -0.5 * fref_u
-        wu = comm.allreduce(float(np.dot(c.weights, u_sys)), op=MPI.SUM)
-        c.offset = tau - wu - c.lam_weight * lam
-
-    def value(self, u_sys: np.ndarray, lam: float) -> float:
-        """``tau`` at ``(u_sys, lam)`` (linear in both, from the last rebase)."""
-        c = self.control
-        wu = self.sys.comm.allreduce(float(np.dot(c.weights, u_sys)), op=MPI.SUM)
-        return wu + c.lam_weight * lam + c.offset
+        s, c = self.sys, self.control
+        n = u_sys.size
+        f_dir = s.load_direction(lam).array_r[:n]  # d f_ext / d lambda (one-sided loads too)
+        c.weights[:] = 0.5 * (s.f_fixed.array_r[:n] + lam * f_dir)  # 1/2 f_ext(lambda_n)
+        c.lam_weight = -0.5 * s.comm.allreduce(float(np.dot(f_dir, u_sys)), op=MPI.SUM)
+        c.offset = 0.0
+        c.offset = tau - c.value(s.comm, u_sys, lam)

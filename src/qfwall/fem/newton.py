@@ -119,6 +119,11 @@ class Control:
     lam_weight: float = 0.0
     offset: float = 0.0
 
+    def value(self, comm, u: np.ndarray, lam: float) -> float:
+        """The constrained quantity at the owned unknowns ``u`` (system order) and ``lam``."""
+        wu = comm.allreduce(float(np.dot(self.weights, u[self.rows])), op=MPI.SUM)
+        return wu + self.lam_weight * lam + self.offset
+
 
 @dataclass
 class StepResult:
@@ -374,8 +379,7 @@ class Newton:
             du = s.du[0]
             dlam = 0.0
             if control is not None:
-                c_u = self._cdot(control, self._u_sys()) + control.lam_weight * lam \
-                    + control.offset
+                c_u = control.value(self.comm, self._u_sys(), lam)
                 c1 = self._cdot(control, s.du[0].array_r)
                 c2 = self._cdot(control, s.du[1].array_r) + control.lam_weight
                 if c2 == 0.0:
@@ -426,8 +430,7 @@ class Newton:
 
     def _u_sys(self) -> np.ndarray:
         """Owned values of all unknowns in system (owned) order."""
-        s = self.sys
-        return np.concatenate([f.x.array[: s.n_owned[k]] for k, f in enumerate(s.fields)])
+        return self.sys.owned([f.x.array for f in self.sys.fields])
 
     def _backtrack(self, last_inc: tuple, lam: float, r_prev: float, free: np.ndarray):
         """Halve the last increment (displacements and load factor together, so the

@@ -283,6 +283,11 @@ class System:
             f.x.array[: self.n_owned[k]] += scale * arr[self.own_off[k]: self.own_off[k + 1]]
             f.x.scatter_forward()
 
+    def owned(self, arrays: list[np.ndarray]) -> np.ndarray:
+        """Owned values of per-field local arrays (``f.x.array`` layout, e.g. a snapshot of
+        the fields) in system (owned) order."""
+        return np.concatenate([a[: self.n_owned[k]] for k, a in enumerate(arrays)])
+
     def owned_sum(self, vec_array: np.ndarray, rows: np.ndarray) -> float:
         return self.comm.allreduce(float(np.sum(vec_array[rows])), op=MPI.SUM)
 
