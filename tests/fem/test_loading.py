@@ -275,6 +275,43 @@ def test_load_retries_halve_under_load_control(plain_indirect, tmp_path):
     assert d.limit_points and lam.max() == pytest.approx(l0[k], rel=2e-2)
 
 
+
+def test_load_control_first_again_above_the_limit_point():
+    """Past a limit point the monitor alone controls; once lambda rises above the limit point
+    again (a structure that hardens again: the h = 0.03 m wall after 1.87 MN) load control
+    comes first again, from load_increment afresh, not from what the halvings near the limit
+    point left (the driver's bookkeeping, on a stand-in for the solver)."""
+    from types import SimpleNamespace
+
+    from qfwall.fem.driver import Driver
+
+    lc = {"at_limit": "follow", "limit_drop": 0.2, "load_first": True, "load_increment": 0.2,
+          "max_load_increment": None, "load_retries": 0, "max_damage_increment": 0.0,
+          "fast_iterations": 15, "grow": 1.5}
+    targets: list[float] = []
+
+    def step(target, ctrl, seg):
+        targets.append(target)
+        return SimpleNamespace(converged=True, iterations=2, lam=target, reason="")
+
+    me = SimpleNamespace(lc=lc, log=lambda msg: None, limit_points=[], _step=step,
+                         history=np.array([0.0, 10.0]))
+    sg = Driver._segment(me, 0.0, 0)
+    assert Driver._load_first(me, sg, 0.0, 10.0, 1.0, None)[0].lam == 0.2
+    Driver._track_limit(me, sg, 1, 0.0, 0.0, 3.0, 1e-5, 1.0)  # up to 3.0
+    sg["dlam_load"] = 1e-3  # what failures at the limit point leave (< 1e-3 x the range)
+    Driver._track_limit(me, sg, 2, 3.0, 1e-5, 2.9, 2e-5, 1.0)  # down: a limit point
+    assert sg["in_limit"] and me.limit_points == [(1, 3.0, 1e-5)]
+    assert Driver._load_first(me, sg, 2.9, 10.0, 1.0, None) is None  # the monitor alone
+    Driver._track_limit(me, sg, 3, 2.9, 2e-5, 2.95, 3e-5, 1.0)  # up, still below 3.0
+    assert sg["in_limit"] and Driver._load_first(me, sg, 2.95, 10.0, 1.0, None) is None
+    Driver._track_limit(me, sg, 4, 2.95, 3e-5, 3.05, 4e-5, 1.0)  # above the limit point
+    assert not sg["in_limit"]
+    n = len(targets)
+    res, last = Driver._load_first(me, sg, 3.05, 10.0, 1.0, None)
+    assert targets[n:] == [pytest.approx(3.25, rel=1e-12)] and not last  # 3.05 + 0.2
+    assert sg["dlam_load"] == pytest.approx(0.3)  # and grows after a fast step as before
+
 #: the bar's weak layer with a random eps0: its four cells crack one after the other before
 #: the peak, so a path parameter has something to follow there
 RANDOM_WEAK = ["materials.weak.eps0_law=normal", "materials.weak.eps0_cv=0.15"]

@@ -29,7 +29,12 @@ segment there (e.g. unload), ``"follow"`` goes on along the descending branch.
 ``load_first`` (with load-level targets): each step is first tried under load control,
 ``lambda + dlam`` toward the level (``dlam`` starts at ``load_increment``, grows by ``grow``
 after fast steps, halves after a failure), and only when that fails under indirect control
-of the monitor as above; past a limit point of the segment the monitor alone controls.
+of the monitor as above; past a limit point of the segment the monitor alone controls,
+until ``lambda`` rises above the limit point again: then load control comes first again,
+``dlam`` from ``load_increment`` afresh (h = 0.03 m wall, session 12: without that reset the
+halvings near the first limit point, 1.87 MN, had left ``dlam`` below 1e-3 x the range, and
+every later step was monitor-controlled, down to increments of 1e-7 m at 2.64 MN, where
+load steps of 0.1-0.5 MN from the same state converged in 6-16 iterations).
 ``load_retries = N``: up to N halvings of ``dlam`` under load control within the step before
 the monitor-controlled attempt, and no growth after a step that needed one (h = 0.03 m wall,
 2.0 MN: a failed load step followed by a failed monitor attempt, 25-80 iterations each, where
@@ -576,8 +581,13 @@ class Driver:
         sg["slope"] = (lam - lam0) / (cval - c0) if cval != c0 else None
         if (lam - sg["ext"]) * direction > 0:
             if sg["in_limit"]:
+                # hardening again: load control comes first again, from a fresh increment
+                # (the halvings near the limit point would otherwise have left it below the
+                # threshold for good: h = 0.03 m wall, monitor steps from 1.87 MN on)
+                sg["dlam_load"] = None
                 self.log(f"load-level targets: step {step}: lambda {lam:.6g} above the limit "
-                         f"point {sg['ext']:.6g} again")
+                         f"point {sg['ext']:.6g} again" + (": load control first again"
+                                                           if lc.get("load_first") else ""))
             sg.update(ext=lam, ext_step=step, in_limit=False)
             return ""
         if not sg["in_limit"]:
