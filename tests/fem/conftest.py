@@ -29,10 +29,10 @@ def bar_case(overrides: list[str] | None = None, extra: dict | None = None,
     return resolve_case(data)
 
 
-def run_script(script: str | Path, out: Path, nranks: int) -> dict:
-    """``[mpirun -n N] python3 SCRIPT OUT`` from the repository root (a test file that is
-    also a script writing JSON to OUT on rank 0); the JSON it wrote."""
-    cmd = [sys.executable, str(script), str(out)]
+def run_script(script: str | Path, out: Path, nranks: int, *args: str) -> dict:
+    """``[mpirun -n N] python3 SCRIPT [ARGS] OUT`` from the repository root (a test file that
+    is also a script writing JSON to OUT on rank 0); the JSON it wrote."""
+    cmd = [sys.executable, str(script), *args, str(out)]
     if nranks > 1:
         cmd = [shutil.which("mpirun"), "-n", str(nranks), *cmd]
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
