@@ -88,6 +88,8 @@ from qfwall.fem.output import FieldWriter, load_checkpoint, save_checkpoint
 from qfwall.fem.problem import Monitor, Problem
 
 PHASES = ("strain", "kernel", "assembly", "solve")
+#: a file of this name in the output folder stops the run cleanly before the next step
+STOP_FILE = "STOP"
 
 
 class RunFailed(RuntimeError):
@@ -154,6 +156,32 @@ class Driver:
             self._res_file = open(Path(out) / "residuals.jsonl", "a")  # noqa: SIM115
 
     # --- helpers ------------------------------------------------------------------------
+    def _checkpoint(self, path: Path, meta: dict, sg: dict | None) -> None:
+        """The committed state, the stepping bookkeeping ``meta``, the segment's (``sg_*``,
+        NaN = None) and the state before (``prev*``: the paths' direction, the predictor)."""
+        meta = {**meta, "s": self.s}
+        if sg is not None:
+            meta.update({f"sg_{k}": np.nan if v is None else float(v) for k, v in sg.items()})
+        pf = None
+        if self._prev is not None:
+            pf = self._prev[0]
+            meta.update(prev_lam=self._prev[1], prev_c=self._prev[2], prev_seg=self._prev[3])
+        save_checkpoint(path, self.p, self.couplings, meta, pf)
+
+    def _stop_requested(self) -> bool:
+        """A file ``STOP`` in the output folder ends the run before the next step, with the
+        ParaView and curve files closed (an interrupt under ``mpirun`` leaves the HDF5 file
+        unreadable); rank 0 looks and removes it, every rank gets its answer."""
+        if self.out is None:
+            return False
+        found = False
+        if self.comm.rank == 0:
+            f = Path(self.out) / STOP_FILE
+            found = f.exists()
+            if found:
+                f.unlink()
+        return bool(self.comm.bcast(found, root=0))
+
     def _value(self, m: Monitor, arr: np.ndarray) -> float:
         return self.comm.allreduce(float(np.dot(m.weights, arr[m.rows])), op=MPI.SUM)
 
@@ -317,6 +345,17 @@ class Driver:
                 if lc["max_steps"] and step >= lc["max_steps"]:
                     self.log(f"stop: loading.max_steps = {lc['max_steps']} reached")
                     break
+                if self._stop_requested():
+                    saved = ckpt is not None and oc["checkpoint_every"] > 0
+                    if saved and step % oc["checkpoint_every"]:  # (else written already)
+                        self._checkpoint(ckpt, {"step": step, "seg": seg, "lam": lam,
+                                                "c": cval, "inc": inc, "peak": peak,
+                                                "past_peak": past_peak}, sg)
+                    self.log(f"stop: {out / STOP_FILE} found (removed): the run ends at the "
+                             f"committed step {step}, files closed"
+                             + (", checkpoint of this step written (--restart continues)"
+                                if saved else ""))
+                    break
                 end = float(self.history[seg + 1])
                 direction = np.sign(end - (lam if self.load_targets else cval))
                 if direction == 0:
@@ -408,17 +447,9 @@ class Driver:
                     past_peak = True
                 every = oc["checkpoint_every"]
                 if ckpt is not None and every and step % every == 0:
-                    meta = {"step": step, "seg": seg, "lam": lam, "c": cval, "inc": inc,
-                            "peak": peak, "past_peak": past_peak, "s": self.s}
-                    if sg is not None:
-                        meta.update({f"sg_{k}": np.nan if v is None else float(v)
-                                     for k, v in sg.items()})
-                    pf = None
-                    if self._prev is not None:
-                        pf = self._prev[0]
-                        meta.update(prev_lam=self._prev[1], prev_c=self._prev[2],
-                                    prev_seg=self._prev[3])
-                    save_checkpoint(ckpt, p, self.couplings, meta, pf)
+                    self._checkpoint(ckpt, {"step": step, "seg": seg, "lam": lam, "c": cval,
+                                            "inc": inc, "peak": peak, "past_peak": past_peak},
+                                     sg)
                 if lc["stop_fraction"] > 0 and past_peak and r < lc["stop_fraction"] * peak:
                     self.log(f"stop: |reaction| {r:.4g} < {lc['stop_fraction']} x peak {peak:.4g}")
                     break
