@@ -275,7 +275,6 @@ def test_load_retries_halve_under_load_control(plain_indirect, tmp_path):
     assert d.limit_points and lam.max() == pytest.approx(l0[k], rel=2e-2)
 
 
-
 def test_load_control_first_again_above_the_limit_point():
     """Past a limit point the monitor alone controls; once lambda rises above the limit point
     again (a structure that hardens again: the h = 0.03 m wall after 1.87 MN) load control

@@ -322,6 +322,10 @@ class Driver:
             if writer is not None and (row["step"] % oc["every"] == 0):
                 writer.write(float(row["step"]))
 
+        def checkpoint() -> None:  # the committed state and the loop's bookkeeping
+            self._checkpoint(ckpt, {"step": step, "seg": seg, "lam": lam, "c": cval,
+                                    "inc": inc, "peak": peak, "past_peak": past_peak}, sg)
+
         try:
             if not restart:
                 res = self._step(0.0, None)  # (no predictor: nothing committed)
@@ -348,9 +352,7 @@ class Driver:
                 if self._stop_requested():
                     saved = ckpt is not None and oc["checkpoint_every"] > 0
                     if saved and step % oc["checkpoint_every"]:  # (else written already)
-                        self._checkpoint(ckpt, {"step": step, "seg": seg, "lam": lam,
-                                                "c": cval, "inc": inc, "peak": peak,
-                                                "past_peak": past_peak}, sg)
+                        checkpoint()
                     self.log(f"stop: {out / STOP_FILE} found (removed): the run ends at the "
                              f"committed step {step}, files closed"
                              + (", checkpoint of this step written (--restart continues)"
@@ -447,9 +449,7 @@ class Driver:
                     past_peak = True
                 every = oc["checkpoint_every"]
                 if ckpt is not None and every and step % every == 0:
-                    self._checkpoint(ckpt, {"step": step, "seg": seg, "lam": lam, "c": cval,
-                                            "inc": inc, "peak": peak, "past_peak": past_peak},
-                                     sg)
+                    checkpoint()
                 if lc["stop_fraction"] > 0 and past_peak and r < lc["stop_fraction"] * peak:
                     self.log(f"stop: |reaction| {r:.4g} < {lc['stop_fraction']} x peak {peak:.4g}")
                     break

@@ -119,10 +119,13 @@ class Control:
     lam_weight: float = 0.0
     offset: float = 0.0
 
+    def dot(self, comm, arr: np.ndarray) -> float:
+        """``weights . arr[rows]`` summed over ranks (``arr``: owned values, system order)."""
+        return comm.allreduce(float(np.dot(self.weights, arr[self.rows])), op=MPI.SUM)
+
     def value(self, comm, u: np.ndarray, lam: float) -> float:
         """The constrained quantity at the owned unknowns ``u`` (system order) and ``lam``."""
-        wu = comm.allreduce(float(np.dot(self.weights, u[self.rows])), op=MPI.SUM)
-        return wu + self.lam_weight * lam + self.offset
+        return self.dot(comm, u) + self.lam_weight * lam + self.offset
 
 
 @dataclass
@@ -167,9 +170,6 @@ class Newton:
     def _update_state(self) -> int:
         failed = self.sys.q.update()
         return self.comm.allreduce(failed, op=MPI.SUM)
-
-    def _cdot(self, ctrl: Control, arr: np.ndarray) -> float:
-        return self.comm.allreduce(float(np.dot(ctrl.weights, arr[ctrl.rows])), op=MPI.SUM)
 
     def step(self, lam: float, control: Control | None = None) -> StepResult:
         """Solve one step: load factor ``lam`` (load control) or the control target
@@ -380,8 +380,8 @@ class Newton:
             dlam = 0.0
             if control is not None:
                 c_u = control.value(self.comm, self._u_sys(), lam)
-                c1 = self._cdot(control, s.du[0].array_r)
-                c2 = self._cdot(control, s.du[1].array_r) + control.lam_weight
+                c1 = control.dot(self.comm, s.du[0].array_r)
+                c2 = control.dot(self.comm, s.du[1].array_r) + control.lam_weight
                 if c2 == 0.0:
                     return StepResult(False, it, lam, res, "control quantity insensitive to load")
                 dlam = (control.target - c_u - c1) / c2
