@@ -40,3 +40,20 @@ def test_stop_file_ends_the_run_and_restart_continues(tmp_path):
     for key in ("load_factor", "u_end", "reaction", "w_D_total"):
         np.testing.assert_allclose([r[key] for r in rest.rows],
                                    [r[key] for r in ref.rows[4:]], rtol=1e-9, atol=1e-12)
+
+
+def test_stop_file_before_the_first_step_writes_the_step_0_checkpoint(tmp_path):
+    """STOP found at step 0 (no periodic checkpoint yet): the checkpoint of step 0 is written
+    and ``--restart`` gives the uninterrupted run."""
+    case = bar_case(SETS)
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / STOP_FILE).touch()
+    first = run_case(case, out)
+    assert [r["step"] for r in first.rows] == [0]
+    rest = run_case(case, out, restart=True)
+    ref = run_case(case, None)
+    assert [r["step"] for r in rest.rows] == [r["step"] for r in ref.rows[1:]]
+    for key in ("load_factor", "u_end", "reaction", "w_D_total"):
+        np.testing.assert_allclose([r[key] for r in rest.rows],
+                                   [r[key] for r in ref.rows[1:]], rtol=1e-9, atol=1e-12)

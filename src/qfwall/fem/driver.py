@@ -324,8 +324,8 @@ class Driver(LoadTargets):
                     break
                 if self._stop_requested():
                     saved = ckpt is not None and oc["checkpoint_every"] > 0
-                    if saved and step % oc["checkpoint_every"]:  # (else written already)
-                        checkpoint()
+                    if saved:  # (always: the file on disk need not be this state's, e.g.
+                        checkpoint()  # step 0, or a step number reused after a step-back)
                     self.log(f"stop: {out / STOP_FILE} found (removed): the run ends at the "
                              f"committed step {step}, files closed"
                              + (", checkpoint of this step written (--restart continues)"
