@@ -1,6 +1,6 @@
 """Load-level targets of :class:`qfwall.fem.driver.Driver` (a mixin: the methods use the
-driver's ``_step``, ``_revert``, ``_control_value``, ``log``, ``lc``, ``s``, ``path`` and
-``limit_points``).
+driver's ``_step``, ``_revert``, ``_control_value``, ``_damage_increment``, ``log``,
+``lc``, ``s``, ``control``, ``path``, ``history`` and ``limit_points``).
 
 Load-level targets (``control = "indirect"``, ``targets = "load"``): the vertices are load
 factor levels, but every step is solved under indirect control: the monitor advances by the
