@@ -45,4 +45,4 @@ class ArcLengthPath:
             du = u_sys[:n0] - u_prev[:n0]
             norm = np.sqrt(self.sys.comm.allreduce(float(du @ du), op=MPI.SUM))
             c.weights[:] = du / (norm * np.sqrt(self.n_u)) if norm > 0.0 else 0.0
-        c.offset = s - (c.dot(self.sys.comm, u_sys) + c.lam_weight * lam)
+        c.anchor(self.sys.comm, u_sys, lam, s)

@@ -58,7 +58,7 @@ from qfwall.fem.energy_control import DissipationPath
 from qfwall.fem.load_targets import LoadTargets
 from qfwall.fem.newton import Control, Newton
 from qfwall.fem.output import FieldWriter, load_checkpoint, save_checkpoint
-from qfwall.fem.problem import Monitor, Problem
+from qfwall.fem.problem import Problem
 
 PHASES = ("strain", "kernel", "assembly", "solve")
 #: a file of this name in the output folder stops the run cleanly before the next step
@@ -155,9 +155,6 @@ class Driver(LoadTargets):
                 f.unlink()
         return bool(self.comm.bcast(found, root=0))
 
-    def _value(self, m: Monitor, arr: np.ndarray) -> float:
-        return self.comm.allreduce(float(np.dot(m.weights, arr[m.rows])), op=MPI.SUM)
-
     def _control_value(self, lam: float) -> float:
         """The controlled quantity at the current fields: the monitor, or the path
         parameter (the dissipation path's depends on the load factor too)."""
@@ -237,11 +234,11 @@ class Driver(LoadTargets):
     def _row(self, step: int, lam: float, ctrl: float, its: int, cuts: int) -> dict:
         R = self.newton.last_residual
         row = {"step": step, "load_factor": lam, "control": ctrl,
-               "reaction": self._value(self.p.reaction, R), "newton_iterations": its,
+               "reaction": self.p.reaction.value(self.comm, R), "newton_iterations": its,
                "cuts": cuts}
         row.update(self.p.state.energies())
         for name, m in self.p.monitors.items():
-            row[name] = self._value(m, R if m.kind == "reaction" else self._u())
+            row[name] = m.value(self.comm, R if m.kind == "reaction" else self._u())
         for c in self.couplings:
             row.update(c.energies())
         return row

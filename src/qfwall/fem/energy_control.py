@@ -57,4 +57,4 @@ class DissipationPath:
         f_dir = s.load_direction(lam).array_r[:n]  # d f_ext / d lambda (one-sided loads too)
         c.weights[:] = 0.5 * (s.f_fixed.array_r[:n] + lam * f_dir)  # 1/2 f_ext(lambda_n)
         c.lam_weight = -0.5 * s.comm.allreduce(float(np.dot(f_dir, u_sys)), op=MPI.SUM)
-        c.offset = tau - (c.dot(s.comm, u_sys) + c.lam_weight * lam)
+        c.anchor(s.comm, u_sys, lam, tau)

@@ -36,7 +36,7 @@ from mpi4py import MPI
 
 from qfwall.fem.linsolve import LinearSolver
 from qfwall.fem.secant import SECANT_BULK, Anderson
-from qfwall.fem.system import System
+from qfwall.fem.system import System, weighted_sum
 
 ACCELERATIONS = ("none", "anderson")
 
@@ -121,11 +121,16 @@ class Control:
 
     def dot(self, comm, arr: np.ndarray) -> float:
         """``weights . arr[rows]`` summed over ranks (``arr``: owned values, system order)."""
-        return comm.allreduce(float(np.dot(self.weights, arr[self.rows])), op=MPI.SUM)
+        return weighted_sum(comm, self.rows, self.weights, arr)
 
     def value(self, comm, u: np.ndarray, lam: float) -> float:
         """The constrained quantity at the owned unknowns ``u`` (system order) and ``lam``."""
         return self.dot(comm, u) + self.lam_weight * lam + self.offset
+
+    def anchor(self, comm, u: np.ndarray, lam: float, value: float) -> None:
+        """Set ``offset`` so that the constrained quantity is ``value`` at ``(u, lam)`` (a
+        path parameter re-based at a committed state)."""
+        self.offset = value - (self.dot(comm, u) + self.lam_weight * lam)
 
 
 @dataclass

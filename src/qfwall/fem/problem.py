@@ -21,7 +21,7 @@ from qfwall.fem import fields as rnd
 from qfwall.fem.coupling import Coupling, nearest_node
 from qfwall.fem.mesh import MeshData, cell_sizes
 from qfwall.fem.state import QuadratureState, quadrature_degree
-from qfwall.fem.system import System
+from qfwall.fem.system import System, weighted_sum
 from qfwall.material import layout as L
 from qfwall.material.params import MaterialParams
 from qfwall.material.regularisation import B0_from_GF
@@ -39,6 +39,10 @@ class Monitor:
     kind: str
     rows: np.ndarray  # system-local owned rows (field 0)
     weights: np.ndarray
+
+    def value(self, comm, arr: np.ndarray) -> float:
+        """The monitored quantity of ``arr`` (the displacement or the residual array)."""
+        return weighted_sum(comm, self.rows, self.weights, arr)
 
 
 @dataclass

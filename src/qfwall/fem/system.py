@@ -27,6 +27,12 @@ from qfwall.fem.coupling import BlockLayout, Coupling
 from qfwall.fem.state import QuadratureState, mandel_strain
 
 
+def weighted_sum(comm, rows: np.ndarray, weights: np.ndarray, arr: np.ndarray) -> float:
+    """``weights . arr[rows]`` summed over ranks (``rows``: this rank's owned rows): the one
+    reduction behind the monitors of ``curves.csv`` and the indirect-control constraint."""
+    return comm.allreduce(float(np.dot(weights, arr[rows])), op=MPI.SUM)
+
+
 @dataclass
 class Dirichlet:
     """Prescribed values on local unrolled dofs of field ``field``: ``lambda*ref + fixed``."""
