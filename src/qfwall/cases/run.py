@@ -237,6 +237,9 @@ SCHEMA = {
         "secant_refactor_rate": Key(0.0, "secant: also re-factorise when an iteration with old "
                                     "factors reduced the residual by less than this factor; "
                                     "0 = off", float, check=in_range(0.0, 1.0)),
+        "secant_refactor_on_stall": Key(True, "secant: also re-factorise after an iteration "
+                                        "that did not lower the residual (false: keep the "
+                                        "factors for all secant_refactor iterations)", bool),
         "secant_cholesky": Key(True, "factorise the symmetric secant matrix as LDL^T (MUMPS) "
                                "instead of LU", bool),
         "secant_bulk": Key("closure", "bulk factor of the secant matrix: closure (the slope "
@@ -406,6 +409,7 @@ def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
         secant_refactor=sc["secant_refactor"], acceleration=sc["acceleration"],
         anderson_depth=sc["anderson_depth"], anderson_patience=sc["anderson_patience"],
         secant_refactor_rate=sc["secant_refactor_rate"],
+        secant_refactor_on_stall=sc["secant_refactor_on_stall"],
         secant_cholesky=sc["secant_cholesky"], secant_bulk=sc["secant_bulk"],
         stall_window=sc["stall_window"], divergence=sc["divergence"],
         patience=sc["patience"], floor_factor=sc["floor_factor"],

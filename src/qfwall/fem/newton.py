@@ -61,6 +61,9 @@ class NewtonOptions:
     #: ... and also as soon as an iteration with the old factors reduced the residual by
     #: less than this factor (``r_k > rate r_{k-1}``; 0 = off)
     secant_refactor_rate: float = 0.0
+    #: ... and also after an iteration that did not lower the residual (false: keep the
+    #: factors for all ``secant_refactor`` iterations; Anderson never refactors on a stall)
+    secant_refactor_on_stall: bool = True
     #: acceleration of the secant fixed point: "none" or "anderson" (:class:`Anderson`)
     acceleration: str = "none"
     #: Anderson: number of previous iterates combined
@@ -359,7 +362,8 @@ class Newton:
             # (IMPL-EX: the matrix is the same throughout the step, System.jacobian)
             reuse = (factored_at is not None
                      and (implex or (secant and it - factored_at < opt.secant_refactor
-                                     and (stalls == 0 or accel is not None)
+                                     and (stalls == 0 or accel is not None
+                                          or not opt.secant_refactor_on_stall)
                                      and (opt.secant_refactor_rate == 0.0
                                           or res[-1] <= opt.secant_refactor_rate * res[-2])))
                      and all(s.norm(x.array_r) == 0.0 for _, x in rhs))
