@@ -447,3 +447,25 @@ def test_secant_memory_skips_only_a_wasted_consistent_phase():
     common = set(_curve(ref, "control")) & set(_curve(drivers[1000], "control"))
     assert len(common) >= 5
     _assert_same_equilibria(_curve(ref, "control"), _curve(drivers[1000], "control"), common)
+
+
+def test_secant_factors_kept_through_a_stall():
+    """``solver.secant_refactor_on_stall = false``: after an iteration that did not lower the
+    residual the secant factors are kept (up to ``secant_refactor`` iterations) instead of
+    re-factorised. Displacement-controlled bar through the peak, auto tangent: the same
+    equilibria (within 1e-6 of the peak), fewer factorisations, and the stale factors cost
+    at most 5 % more iterations."""
+    sets = FAST + ["loading.history=[0.0, 0.12]", "loading.increment=0.01",
+                   "loading.max_increment=0.01", "solver.rtol=1e-9", "loading.grow=1.0",
+                   "loading.max_damage_increment=0.0", "solver.tangent=auto",
+                   "solver.secant_max_iterations=200", "solver.secant_refactor=8"]
+    eager = _run(bar_case(sets))
+    kept = _run(bar_case(sets + ["solver.secant_refactor_on_stall=false"]))
+    stalls = sum(sum(b >= a for a, b in zip(h[1:-1], h[2:], strict=True))
+                 for h in eager.newton.history)
+    assert stalls > 0  # the case exercises the option
+    c0, c1 = _curve(eager, "control"), _curve(kept, "control")
+    assert c0.keys() == c1.keys() and len(c0) > 10
+    _assert_same_equilibria(c0, c1, c0)
+    assert kept.newton.solver.counts["setups"] < eager.newton.solver.counts["setups"]
+    assert _iterations(kept) <= 1.05 * _iterations(eager)
