@@ -13,6 +13,16 @@ from qfwall.fem.driver import STOP_FILE
 SETS = ["output.png=false", "output.checkpoint_every=5", "loading.history=[0.0, 0.6]"]
 
 
+def _assert_restart_continues(case: dict, out, n_done: int) -> None:
+    """``--restart`` from ``out`` gives rows ``n_done:`` of the uninterrupted run."""
+    rest = run_case(case, out, restart=True)
+    ref = run_case(case, None)
+    assert [r["step"] for r in rest.rows] == [r["step"] for r in ref.rows[n_done:]]
+    for key in ("load_factor", "u_end", "reaction", "w_D_total"):
+        np.testing.assert_allclose([r[key] for r in rest.rows],
+                                   [r[key] for r in ref.rows[n_done:]], rtol=1e-9, atol=1e-12)
+
+
 def test_stop_file_ends_the_run_and_restart_continues(tmp_path):
     case = bar_case(SETS)
     out = tmp_path / "run"
@@ -34,12 +44,7 @@ def test_stop_file_ends_the_run_and_restart_continues(tmp_path):
     with h5py.File(out / "fields.h5", "r") as f:  # closed, readable: every written step
         assert len(f["Function/u"]) == 4
     # the checkpoint of step 3 (not a multiple of checkpoint_every) continues the run
-    rest = run_case(case, out, restart=True)
-    ref = run_case(case, None)
-    assert [r["step"] for r in rest.rows] == [r["step"] for r in ref.rows[4:]]
-    for key in ("load_factor", "u_end", "reaction", "w_D_total"):
-        np.testing.assert_allclose([r[key] for r in rest.rows],
-                                   [r[key] for r in ref.rows[4:]], rtol=1e-9, atol=1e-12)
+    _assert_restart_continues(case, out, 4)
 
 
 def test_stop_file_before_the_first_step_writes_the_step_0_checkpoint(tmp_path):
@@ -51,9 +56,4 @@ def test_stop_file_before_the_first_step_writes_the_step_0_checkpoint(tmp_path):
     (out / STOP_FILE).touch()
     first = run_case(case, out)
     assert [r["step"] for r in first.rows] == [0]
-    rest = run_case(case, out, restart=True)
-    ref = run_case(case, None)
-    assert [r["step"] for r in rest.rows] == [r["step"] for r in ref.rows[1:]]
-    for key in ("load_factor", "u_end", "reaction", "w_D_total"):
-        np.testing.assert_allclose([r[key] for r in rest.rows],
-                                   [r[key] for r in ref.rows[1:]], rtol=1e-9, atol=1e-12)
+    _assert_restart_continues(case, out, 1)

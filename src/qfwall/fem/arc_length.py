@@ -43,6 +43,6 @@ class ArcLengthPath:
             c.weights[:] = 0.0
         else:
             du = u_sys[:n0] - u_prev[:n0]
-            norm = np.sqrt(self.sys.comm.allreduce(float(du @ du), op=MPI.SUM))
+            norm = self.sys.norm(du)
             c.weights[:] = du / (norm * np.sqrt(self.n_u)) if norm > 0.0 else 0.0
         c.anchor(self.sys.comm, u_sys, lam, s)
