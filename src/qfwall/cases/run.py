@@ -281,6 +281,12 @@ SCHEMA = {
         "mumps_blr": Key(0.0, "MUMPS block low-rank dropping tolerance (CNTL(7), e.g. 1e-8; "
                          "0 = off); the factors then precondition GMRES (krylov_rtol)",
                          float, check=in_range(0.0, 1.0)),
+        "secant_factor": Key("mumps", "package factorising the symmetric (secant) Newton "
+                             "matrices with solver.linear = 'mumps': mumps (LDL^T, any number "
+                             "of ranks) or cholmod (Cholesky, serial only, ~2x faster "
+                             "numeric factorisation on the wall; falls back to MUMPS for a "
+                             "matrix that is not positive definite)", str,
+                             choices=("mumps", "cholmod")),
         "mumps_icntl_14": Key(200, "MUMPS workspace increase (%)", int, check=positive),
         "krylov_rtol": Key(1e-10, "relative tolerance of GMRES", float, check=positive),
         "reuse_maxit": Key(0, "mumps: solve a new Newton matrix first by GMRES preconditioned "
@@ -400,7 +406,8 @@ def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
         else None
     solver = LinearSolver(comm, sc["linear"], sc["krylov_rtol"], sc["mumps_icntl_14"], nns,
                           mumps_ordering=sc["mumps_ordering"], mumps_blr=sc["mumps_blr"],
-                          reuse_maxit=sc["reuse_maxit"], reuse_rtol=sc["reuse_rtol"])
+                          reuse_maxit=sc["reuse_maxit"], reuse_rtol=sc["reuse_rtol"],
+                          secant_factor=sc["secant_factor"])
     newton = Newton(problem.system, solver, NewtonOptions(
         sc["rtol"], sc["atol"], sc["max_iterations"], sc["line_search"],
         tangent=sc["tangent"], auto_switch=sc["auto_switch"],

@@ -6,7 +6,14 @@ preconditioning, so the tolerance is on the true residual); only when GMRES does
 ``reuse_rtol`` within ``reuse_maxit`` iterations is the matrix factorised. On the wall a
 factorisation costs 20-25 back-substitutions (h = 0.10 m: 0.77 s vs 0.035 s) while the Newton
 matrix changes little from one iteration to the next. PETSc's KSP does the Krylov part; the
-policy (try, then factorise) is what PETSc has no option for."""
+policy (try, then factorise) is what PETSc has no option for.
+
+``secant_factor = "cholmod"`` (serial): the symmetric (secant) matrices are factorised by
+CHOLMOD's supernodal Cholesky in a KSP of their own, so that its symbolic analysis is kept
+across the switches between the consistent LU and the secant; on the wall's matrices
+(h = 0.10 m, 32 k unknowns) its numeric factorisation takes 0.26-0.33 s against 0.59 s for
+MUMPS LDL^T (``benchmarks/direct_solvers.py``). A matrix CHOLMOD cannot factorise (not
+positive definite) falls back to MUMPS LDL^T, counted in ``counts["cholmod_fallbacks"]``."""
 
 from __future__ import annotations
 
@@ -17,6 +24,8 @@ import numpy as np
 from petsc4py import PETSc
 
 SOLVERS = ("mumps", "gmres-gamg", "hypre")
+#: packages for the symmetric (secant) matrices with solver.linear = "mumps"
+SECANT_FACTORS = ("mumps", "cholmod")
 #: MUMPS fill-reducing orderings (ICNTL(7)); "auto" lets MUMPS choose (METIS when built in)
 MUMPS_ORDERINGS = {"amd": 0, "amf": 2, "scotch": 3, "pord": 4, "metis": 5, "qamd": 6,
                    "auto": 7}
@@ -64,7 +73,8 @@ class LinearSolver:
     def __init__(self, comm, kind: str = "mumps", rtol: float = 1e-10, mumps_icntl_14: int = 200,
                  near_nullspace: PETSc.NullSpace | None = None, prefix: str = "qfwall_",
                  mumps_ordering: str = "auto", mumps_blr: float = 0.0,
-                 reuse_maxit: int = 0, reuse_rtol: float = 1e-6):
+                 reuse_maxit: int = 0, reuse_rtol: float = 1e-6,
+                 secant_factor: str = "mumps"):
         if kind not in SOLVERS:
             raise ValueError(f"solver.linear = {kind!r}: valid solvers are {', '.join(SOLVERS)}")
         if mumps_ordering not in MUMPS_ORDERINGS:
@@ -81,7 +91,21 @@ class LinearSolver:
                              "solver.linear = 'mumps' with solver.mumps_blr = 0")
         if not 0.0 < reuse_rtol < 1.0:
             raise ValueError(f"solver.reuse_rtol = {reuse_rtol!r}: valid is 0 < rtol < 1")
+        if secant_factor not in SECANT_FACTORS:
+            raise ValueError(f"solver.secant_factor = {secant_factor!r}: valid are "
+                             f"{', '.join(SECANT_FACTORS)}")
+        if secant_factor == "cholmod":
+            why = ("needs solver.linear = 'mumps'" if kind != "mumps" else
+                   "is serial in PETSc: run on 1 rank or use 'mumps'" if comm.size > 1 else
+                   "cannot be combined with solver.reuse_maxit > 0" if reuse_maxit else
+                   "is not in this PETSc build" if not PETSc.Sys.hasExternalPackage("cholmod")
+                   else "")
+            if why:
+                raise ValueError(f"solver.secant_factor = 'cholmod' {why} (this run: "
+                                 f"{comm.size} rank(s), solver.linear = {kind!r}, "
+                                 f"solver.reuse_maxit = {reuse_maxit})")
         self.kind = kind
+        self.secant_factor = secant_factor
         self.reuse_maxit, self.reuse_rtol = reuse_maxit, reuse_rtol
         self.factored = False  # factors of an earlier matrix exist (factor reuse)
         self._A, self._symmetric = None, False  # operator and factor kind of the last solve
@@ -122,11 +146,20 @@ class LinearSolver:
                 opts[f"{prefix}pc_type"] = "hypre"
                 opts[f"{prefix}pc_hypre_type"] = "boomeramg"
         self.ksp.setFromOptions()
+        self._ksp_lu = self.ksp  # the MUMPS (or Krylov) KSP; self.ksp is the active one
+        self._ksp_chol = None
+        if secant_factor == "cholmod":
+            self._ksp_chol = PETSc.KSP().create(comm)
+            self._ksp_chol.setOptionsPrefix(f"{prefix}chol_")
+            opts[f"{prefix}chol_ksp_type"] = "preonly"
+            opts[f"{prefix}chol_pc_type"] = "cholesky"
+            opts[f"{prefix}chol_pc_factor_mat_solver_type"] = "cholmod"
+            self._ksp_chol.setFromOptions()
         self.iterations = 0
         #: factorisations (``solve``: operator set up) and solves with existing factors
         #: (every right-hand side, including those of ``solve``), with their times (s)
         self.counts = {"setups": 0, "backsolves": 0, "reuses": 0, "reuse_failures": 0,
-                       "reuse_iterations": 0}
+                       "reuse_iterations": 0, "cholmod": 0, "cholmod_fallbacks": 0}
         self.times = {"setup": 0.0, "backsolve": 0.0, "reuse": 0.0}
 
     def resolve(self, rhs: list[PETSc.Vec], out: list[PETSc.Vec]) -> bool:
@@ -158,6 +191,7 @@ class LinearSolver:
         self.ksp.reset()
         self.ksp.setFromOptions()
         self.factored = False
+        self.ksp = self._ksp_lu
 
     def _reuse(self, A: PETSc.Mat, rhs: list[PETSc.Vec], out: list[PETSc.Vec]) -> bool:
         """GMRES on ``A`` preconditioned by the existing factors (the PC's reuse flag is on
@@ -194,6 +228,11 @@ class LinearSolver:
                    symmetric: bool = False) -> bool:
         if self.near_nullspace is not None:
             A.setNearNullSpace(self.near_nullspace)
+        if symmetric and self._ksp_chol is not None:
+            if self._cholmod(A, rhs, out):
+                return True
+            self.counts["cholmod_fallbacks"] += 1
+        self.ksp = self._ksp_lu
         pc = self.ksp.getPC()
         if self.kind == "mumps":
             A.setOption(PETSc.Mat.Option.SYMMETRIC, symmetric)
@@ -215,5 +254,27 @@ class LinearSolver:
             # from now on a changed matrix keeps these factors (GMRES preconditioner) until
             # the next explicit factorisation
             pc.setReusePreconditioner(bool(self.reuse_maxit))
+        self.factored = True
+        return self._backsolve(rhs, out)
+
+    def _cholmod(self, A: PETSc.Mat, rhs: list[PETSc.Vec], out: list[PETSc.Vec]) -> bool:
+        """Factorise the symmetric ``A`` with CHOLMOD and solve; False when it failed (the
+        caller falls back to MUMPS LDL^T on the same matrix)."""
+        A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+        self.ksp = self._ksp_chol
+        self.ksp.setOperators(A)
+        t0 = time.perf_counter()
+        try:
+            self.ksp.setUp()
+            failed = self.ksp.getPC().getFailedReason() != 0
+        except PETSc.Error:
+            failed = True
+        finally:
+            self.counts["setups"] += 1
+            self.counts["cholmod"] += 1
+            self.times["setup"] += time.perf_counter() - t0
+        if failed:
+            self._reset()
+            return False
         self.factored = True
         return self._backsolve(rhs, out)
