@@ -8,9 +8,10 @@ factorisation costs 20-25 back-substitutions (h = 0.10 m: 0.77 s vs 0.035 s) whi
 matrix changes little from one iteration to the next. PETSc's KSP does the Krylov part; the
 policy (try, then factorise) is what PETSc has no option for.
 
-``secant_factor = "cholmod"`` (serial): the symmetric (secant) matrices are factorised by
-CHOLMOD's supernodal Cholesky in a KSP of their own, so that its symbolic analysis is kept
-across the switches between the consistent LU and the secant; on the wall's matrices
+The symmetric (secant) matrices are factorised in a KSP of their own (MUMPS LDL^T), so that
+the symbolic analyses of both factorisations are kept across the switches between the
+consistent LU and the secant. ``secant_factor = "cholmod"`` (serial) factorises them by
+CHOLMOD's supernodal Cholesky instead: on the wall's matrices
 (h = 0.10 m, 32 k unknowns) its numeric factorisation takes 0.26-0.33 s against 0.59 s for
 MUMPS LDL^T (``benchmarks/direct_solvers.py``). A matrix CHOLMOD cannot factorise (not
 positive definite) falls back to MUMPS LDL^T, counted in ``counts["cholmod_fallbacks"]``."""
@@ -98,12 +99,14 @@ class LinearSolver:
             why = ("needs solver.linear = 'mumps'" if kind != "mumps" else
                    "is serial in PETSc: run on 1 rank or use 'mumps'" if comm.size > 1 else
                    "cannot be combined with solver.reuse_maxit > 0" if reuse_maxit else
+                   "cannot be combined with solver.mumps_blr > 0" if mumps_blr else
                    "is not in this PETSc build" if not PETSc.Sys.hasExternalPackage("cholmod")
                    else "")
             if why:
                 raise ValueError(f"solver.secant_factor = 'cholmod' {why} (this run: "
                                  f"{comm.size} rank(s), solver.linear = {kind!r}, "
-                                 f"solver.reuse_maxit = {reuse_maxit})")
+                                 f"solver.reuse_maxit = {reuse_maxit}, "
+                                 f"solver.mumps_blr = {mumps_blr})")
         self.kind = kind
         self.secant_factor = secant_factor
         self.reuse_maxit, self.reuse_rtol = reuse_maxit, reuse_rtol
@@ -147,14 +150,23 @@ class LinearSolver:
                 opts[f"{prefix}pc_hypre_type"] = "boomeramg"
         self.ksp.setFromOptions()
         self._ksp_lu = self.ksp  # the MUMPS (or Krylov) KSP; self.ksp is the active one
-        self._ksp_chol = None
-        if secant_factor == "cholmod":
-            self._ksp_chol = PETSc.KSP().create(comm)
-            self._ksp_chol.setOptionsPrefix(f"{prefix}chol_")
-            opts[f"{prefix}chol_ksp_type"] = "preonly"
-            opts[f"{prefix}chol_pc_type"] = "cholesky"
-            opts[f"{prefix}chol_pc_factor_mat_solver_type"] = "cholmod"
-            self._ksp_chol.setFromOptions()
+        #: the symmetric (secant) matrices in a KSP of their own (MUMPS LDL^T or CHOLMOD), so
+        #: that neither factorisation redoes its symbolic analysis at every switch between
+        #: the consistent and the secant matrix (MUMPS, wall h = 0.10 m: 0.07 s of 0.66 for
+        #: LDL^T, 0.15 s of 0.63 for LU). The same factors, two kept in memory at a time.
+        #: Not with factor reuse or block low-rank factors (one KSP, switched, as before).
+        self._ksp_sym = None
+        if kind == "mumps" and not reuse_maxit and not mumps_blr:
+            sym = f"{prefix}sym_"
+            self._ksp_sym = PETSc.KSP().create(comm)
+            self._ksp_sym.setOptionsPrefix(sym)
+            opts[f"{sym}ksp_type"] = "preonly"
+            opts[f"{sym}pc_type"] = "cholesky"
+            opts[f"{sym}pc_factor_mat_solver_type"] = secant_factor
+            if secant_factor == "mumps":
+                opts[f"{sym}mat_mumps_icntl_14"] = mumps_icntl_14
+                opts[f"{sym}mat_mumps_icntl_7"] = MUMPS_ORDERINGS[mumps_ordering]
+            self._ksp_sym.setFromOptions()
         self.iterations = 0
         #: factorisations (``solve``: operator set up) and solves with existing factors
         #: (every right-hand side, including those of ``solve``), with their times (s)
@@ -228,10 +240,12 @@ class LinearSolver:
                    symmetric: bool = False) -> bool:
         if self.near_nullspace is not None:
             A.setNearNullSpace(self.near_nullspace)
-        if symmetric and self._ksp_chol is not None:
-            if self._cholmod(A, rhs, out):
+        if symmetric and self._ksp_sym is not None:
+            if self._factorise_symmetric(A, rhs, out):
                 return True
-            self.counts["cholmod_fallbacks"] += 1
+            if self.secant_factor != "cholmod":
+                return False
+            self.counts["cholmod_fallbacks"] += 1  # MUMPS LDL^T by the switched KSP below
         self.ksp = self._ksp_lu
         pc = self.ksp.getPC()
         if self.kind == "mumps":
@@ -257,11 +271,12 @@ class LinearSolver:
         self.factored = True
         return self._backsolve(rhs, out)
 
-    def _cholmod(self, A: PETSc.Mat, rhs: list[PETSc.Vec], out: list[PETSc.Vec]) -> bool:
-        """Factorise the symmetric ``A`` with CHOLMOD and solve; False when it failed (the
-        caller falls back to MUMPS LDL^T on the same matrix)."""
+    def _factorise_symmetric(self, A: PETSc.Mat, rhs: list[PETSc.Vec],
+                             out: list[PETSc.Vec]) -> bool:
+        """Factorise the symmetric ``A`` in the symmetric KSP (MUMPS LDL^T or CHOLMOD) and
+        solve; False when it failed (after CHOLMOD the caller tries MUMPS LDL^T)."""
         A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
-        self.ksp = self._ksp_chol
+        self.ksp = self._ksp_sym
         self.ksp.setOperators(A)
         t0 = time.perf_counter()
         try:
@@ -271,7 +286,7 @@ class LinearSolver:
             failed = True
         finally:
             self.counts["setups"] += 1
-            self.counts["cholmod"] += 1
+            self.counts["cholmod"] += self.secant_factor == "cholmod"
             self.times["setup"] += time.perf_counter() - t0
         if failed:
             self._reset()
