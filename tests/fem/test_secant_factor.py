@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import bar_case
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from qfwall.cases.run import build_driver
 from qfwall.fem.linsolve import LinearSolver
 
 N = 150
@@ -101,10 +103,6 @@ def test_what_cholmod_cannot_do_is_refused_naming_the_key():
 def test_the_softening_bar_reaches_the_same_equilibria_with_cholmod():
     """Through the peak with the auto tangent (consistent LU, then secant): the equilibria
     do not depend on which package factorised the secant matrices (Newton tolerance 1e-9)."""
-    from conftest import bar_case
-
-    from qfwall.cases.run import build_driver
-
     sets = ["output.fields=false", "output.png=false", "output.checkpoint_every=0",
             "loading.history=[0.0, 0.2]", "loading.increment=0.01",
             "loading.max_increment=0.01", "loading.grow=1.0", "solver.rtol=1e-9",
@@ -128,10 +126,6 @@ def test_the_symmetric_ksp_changes_no_bit_of_the_equilibria():
     """The softening bar through its peak with the auto tangent (LU, then LDL^T, in every
     step): the symmetric matrices in their own KSP (the default) against one KSP switched
     between LU and LDL^T (as before): the same reactions, bit for bit."""
-    from conftest import bar_case
-
-    from qfwall.cases.run import build_driver
-
     sets = ["output.fields=false", "output.png=false", "output.checkpoint_every=0",
             "loading.history=[0.0, 0.2]", "loading.increment=0.01",
             "loading.max_increment=0.01", "loading.grow=1.0", "solver.rtol=1e-9",
