@@ -16,6 +16,11 @@ from qfwall.cases.run import build_driver
 from qfwall.fem.linsolve import LinearSolver
 
 N = 150
+#: the softening bar through its peak, auto tangent (LU, then LDL^T, in every step)
+BAR = ["output.fields=false", "output.png=false", "output.checkpoint_every=0",
+       "loading.history=[0.0, 0.2]", "loading.increment=0.01", "loading.max_increment=0.01",
+       "loading.grow=1.0", "solver.rtol=1e-9", "solver.tangent=auto",
+       "solver.max_iterations=40"]
 needs_cholmod = pytest.mark.skipif(not PETSc.Sys.hasExternalPackage("cholmod"),
                                    reason="PETSc without CHOLMOD")
 
@@ -103,13 +108,9 @@ def test_what_cholmod_cannot_do_is_refused_naming_the_key():
 def test_the_softening_bar_reaches_the_same_equilibria_with_cholmod():
     """Through the peak with the auto tangent (consistent LU, then secant): the equilibria
     do not depend on which package factorised the secant matrices (Newton tolerance 1e-9)."""
-    sets = ["output.fields=false", "output.png=false", "output.checkpoint_every=0",
-            "loading.history=[0.0, 0.2]", "loading.increment=0.01",
-            "loading.max_increment=0.01", "loading.grow=1.0", "solver.rtol=1e-9",
-            "solver.tangent=auto", "solver.max_iterations=40"]
     runs = []
     for package in ("mumps", "cholmod"):
-        d = build_driver(bar_case(sets + [f"solver.secant_factor={package}"]), None)
+        d = build_driver(bar_case(BAR + [f"solver.secant_factor={package}"]), None)
         d.run()
         runs.append(d)
     R0 = np.array([r["reaction"] for r in runs[0].rows])
@@ -126,13 +127,9 @@ def test_the_symmetric_ksp_changes_no_bit_of_the_equilibria():
     """The softening bar through its peak with the auto tangent (LU, then LDL^T, in every
     step): the symmetric matrices in their own KSP (the default) against one KSP switched
     between LU and LDL^T (as before): the same reactions, bit for bit."""
-    sets = ["output.fields=false", "output.png=false", "output.checkpoint_every=0",
-            "loading.history=[0.0, 0.2]", "loading.increment=0.01",
-            "loading.max_increment=0.01", "loading.grow=1.0", "solver.rtol=1e-9",
-            "solver.tangent=auto", "solver.max_iterations=40"]
     rows = []
     for separate in (True, False):
-        d = build_driver(bar_case(sets), None)
+        d = build_driver(bar_case(BAR), None)
         assert d.newton.solver._ksp_sym is not None
         if not separate:
             d.newton.solver._ksp_sym = None  # the switched KSP of before

@@ -442,7 +442,7 @@ class Driver(LoadTargets):
             self.log(f"linear solver (this rank): {ls.counts['setups']} factorisations "
                      f"({ls.times['setup']:.3f} s), {ls.counts['backsolves']} back-substitutions "
                      f"({ls.times['backsolve']:.3f} s)")
-            if getattr(ls, "secant_factor", "mumps") == "cholmod":
+            if ls.secant_factor == "cholmod":
                 self.log(f"CHOLMOD factorisations (solver.secant_factor): {ls.counts['cholmod']}"
                          f", of which {ls.counts['cholmod_fallbacks']} failed (not positive "
                          "definite) and were redone by MUMPS LDL^T")

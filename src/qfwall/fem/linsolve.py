@@ -228,8 +228,10 @@ class LinearSolver:
 
         ``symmetric`` (MUMPS): ``A`` is symmetric (the secant matrix after symmetric
         Dirichlet elimination): LDL^T (``pc_type cholesky``, MUMPS SYM = 2, pivoting)
-        instead of LU, ~1.7x faster (wall, h = 0.10). Switching between the two redoes
-        the symbolic analysis once. With factor reuse (``reuse_maxit > 0``) the factors of
+        instead of LU, ~1.7x faster (wall, h = 0.10), in a KSP of its own (CHOLMOD with
+        ``secant_factor = "cholmod"``), so that neither factorisation redoes its symbolic
+        analysis at a switch (with factor reuse or block low-rank factors one KSP is
+        switched, and the switch redoes it). With factor reuse (``reuse_maxit > 0``) the factors of
         an earlier matrix, LU or LDL^T, are first tried as GMRES preconditioner."""
         self._A, self._symmetric = A, symmetric  # for resolve()
         if self.reuse_maxit and self.factored and self._reuse(A, rhs, out):
@@ -241,7 +243,12 @@ class LinearSolver:
         if self.near_nullspace is not None:
             A.setNearNullSpace(self.near_nullspace)
         if symmetric and self._ksp_sym is not None:
-            if self._factorise_symmetric(A, rhs, out):
+            # the symmetric KSP (MUMPS LDL^T or CHOLMOD) keeps its own factors and analysis
+            A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+            self.ksp = self._ksp_sym
+            if self.secant_factor == "cholmod":
+                self.counts["cholmod"] += 1
+            if self._set_up_and_solve(A, rhs, out):
                 return True
             if self.secant_factor != "cholmod":
                 return False
@@ -254,40 +261,27 @@ class LinearSolver:
             if pc.getType() != kind:
                 pc.setType(kind)
                 pc.setFactorSolverType("mumps")
+        return self._set_up_and_solve(A, rhs, out)
+
+    def _set_up_and_solve(self, A: PETSc.Mat, rhs: list[PETSc.Vec],
+                          out: list[PETSc.Vec]) -> bool:
+        """Factorise ``A`` (or set up the preconditioner) in the active KSP, timed apart,
+        then solve; False, the KSP reset, when the set-up failed."""
+        pc = self.ksp.getPC()
         pc.setReusePreconditioner(False)
         self.ksp.setOperators(A)
         t0 = time.perf_counter()
-        try:  # the factorisation (LU) or preconditioner set-up, timed apart
+        try:
             self.ksp.setUp()
+            failed = pc.getFailedReason() != 0
         except PETSc.Error:
-            self._reset()
-            return False
+            failed = True
         finally:
             self.counts["setups"] += 1
             self.times["setup"] += time.perf_counter() - t0
             # from now on a changed matrix keeps these factors (GMRES preconditioner) until
             # the next explicit factorisation
             pc.setReusePreconditioner(bool(self.reuse_maxit))
-        self.factored = True
-        return self._backsolve(rhs, out)
-
-    def _factorise_symmetric(self, A: PETSc.Mat, rhs: list[PETSc.Vec],
-                             out: list[PETSc.Vec]) -> bool:
-        """Factorise the symmetric ``A`` in the symmetric KSP (MUMPS LDL^T or CHOLMOD) and
-        solve; False when it failed (after CHOLMOD the caller tries MUMPS LDL^T)."""
-        A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
-        self.ksp = self._ksp_sym
-        self.ksp.setOperators(A)
-        t0 = time.perf_counter()
-        try:
-            self.ksp.setUp()
-            failed = self.ksp.getPC().getFailedReason() != 0
-        except PETSc.Error:
-            failed = True
-        finally:
-            self.counts["setups"] += 1
-            self.counts["cholmod"] += self.secant_factor == "cholmod"
-            self.times["setup"] += time.perf_counter() - t0
         if failed:
             self._reset()
             return False
