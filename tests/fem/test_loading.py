@@ -445,3 +445,44 @@ def test_secant_predictor_same_curve_fewer_iterations(plain_indirect):
     elastic = [r["newton_iterations"] for r in d.rows[2:] if r["w_D_total"] == 0.0]
     assert elastic and max(elastic) == 1
 
+
+
+def test_load_pause_gives_the_monitor_the_next_steps():
+    """loading.load_pause = 2: after the load-controlled attempt of step 5 fails, that step's
+    cut attempts and steps 6 and 7 skip load control (the monitor alone), step 8 tries it again
+    with the halved increment (the driver's bookkeeping, on a stand-in for the solver)."""
+    from types import SimpleNamespace
+
+    from qfwall.fem.driver import Driver
+
+    lc = {"load_first": True, "load_increment": 0.2, "max_load_increment": None,
+          "load_retries": 0, "max_damage_increment": 0.0, "fast_iterations": 15, "grow": 1.0,
+          "load_pause": 2}
+    targets: list[float] = []
+    fail = {"on": True}
+
+    def step(target, ctrl, seg):
+        targets.append(target)
+        return SimpleNamespace(converged=not fail["on"], iterations=2, lam=target,
+                               reason="maximum Newton iterations")
+
+    logs: list[str] = []
+    me = SimpleNamespace(lc=lc, log=logs.append, _step=step, _revert=lambda snap: None,
+                         _step_no=5)
+    sg = Driver._segment(me, 0.0, 0)
+    assert Driver._load_first(me, sg, 0.0, 10.0, 1.0, None) is None  # failed: the monitor
+    assert targets == [0.2] and "load_pause" in logs[-1]
+    fail["on"] = False
+    assert Driver._load_first(me, sg, 0.0, 10.0, 1.0, None) is None  # step 5's cut attempt
+    for me._step_no in (6, 7):
+        assert Driver._load_first(me, sg, 0.0, 10.0, 1.0, None) is None
+    assert targets == [0.2]  # no load-controlled attempt in the pause
+    me._step_no = 8
+    res, last = Driver._load_first(me, sg, 1.0, 10.0, 1.0, None)
+    assert targets == [0.2, pytest.approx(1.1)] and res.converged and not last
+    lc["load_pause"] = 0  # off: every step tries load control
+    fail["on"], me._step_no = True, 9
+    assert Driver._load_first(me, sg, 1.1, 10.0, 1.0, None) is None
+    fail["on"] = False
+    assert Driver._load_first(me, sg, 1.1, 10.0, 1.0, None)[0].converged
+    assert targets[-2:] == [pytest.approx(1.2), pytest.approx(1.15)]

@@ -146,6 +146,10 @@ SCHEMA = {
                             "control within a step before the monitor-controlled attempt (a step "
                             "that needed one does not grow the increment); 0 = straight to the "
                             "monitor", int, check=non_negative),
+        "load_pause": Key(0, "load_first: after a step whose load-controlled attempt failed "
+                          "(after its load_retries), its cut attempts and the next N steps "
+                          "of the segment go straight to the monitor; 0 = try load control "
+                          "at every step", int, check=non_negative),
         "load_increment": Key(0.0, "load_first: first load-factor increment of a segment "
                               "(0 = 2 % of the segment's range)", float, check=non_negative),
         "max_load_increment": Key(0.0, "load_first: largest load-factor increment (0 = no "

@@ -25,6 +25,11 @@ until ``lambda`` rises above the limit point again: then load control comes firs
 halvings near the first limit point, 1.87 MN, had left ``dlam`` below 1e-3 x the range, and
 every later step was monitor-controlled, down to increments of 1e-7 m at 2.64 MN, where
 load steps of 0.1-0.5 MN from the same state converged in 6-16 iterations).
+``load_pause = N``: after a step whose load-controlled attempt failed, its cut attempts
+and the next N steps of the segment go straight to the monitor (their load-controlled
+attempts would start from the halved ``dlam`` in the same region: on the alternated wall
+history, session 16, 135 such failures took 10 675 iterations, 30 % of the run, where
+the monitor-controlled step after each converged in 8-16).
 ``load_retries = N``: up to N halvings of ``dlam`` under load control within the step before
 the monitor-controlled attempt, and no growth after a step that needed one (h = 0.03 m wall,
 2.0 MN: a failed load step followed by a failed monitor attempt, 25-80 iterations each, where
@@ -108,6 +113,8 @@ class LoadTargets:
         lc = self.lc
         if not lc.get("load_first", False) or sg["in_limit"]:
             return None
+        if getattr(self, "_step_no", 0) <= sg.get("load_paused_to", -1):
+            return None  # loading.load_pause: the monitor for a few steps after a failure
         largest = lc.get("max_load_increment") or np.inf
         if sg.get("dlam_load") is None:
             sg["dlam_load"] = min(lc.get("load_increment") or 0.02 * abs(end - sg["lam0"]),
@@ -135,6 +142,11 @@ class LoadTargets:
             self._revert(snap)
             sg["dlam_load"] = dl / 2.0
             then = "load control again" if attempt < retries else "monitor control"
+            pause = lc.get("load_pause", 0)
+            if attempt == retries and pause:
+                # this step's cut attempts and the next ``pause`` steps (step numbers)
+                sg["load_paused_to"] = getattr(self, "_step_no", 0) + pause
+                then += f" (and for the next {pause} step(s): loading.load_pause)"
             self.log(f"load control to lambda {target:.6g} failed ({res.reason}, "
                      f"{res.iterations} iterations): {then}; load increment {dl:.4g} -> "
                      f"{dl / 2:.4g}")
