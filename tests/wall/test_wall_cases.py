@@ -253,3 +253,23 @@ def test_restart_keeps_both_series_and_report_reads_them(tmp_path):
     assert report_main(Namespace(dir=str(out), compare=[], loads=[load])) == 0
     assert (out / f"crack_{load:g}MN.png").stat().st_size > 0
     assert (out / f"rebar_{load:g}MN.png").stat().st_size > 0
+
+
+def test_report_end_is_the_last_committed_step(monkeypatch):
+    """A run stopped right after a step-back has the abandoned step's fields beyond the last
+    row of curves.csv: the report's "end" line takes the last committed step that was
+    written (a stand-in for the field reader)."""
+    from qfwall.cases import report
+
+    seen: list[int] = []
+
+    def state(h5, step, case):
+        seen.append(step)
+        return {"damaged": 0.5, "tension": 0.3, "compressed": 0.2, "sig3_q01": -1e7,
+                "sig3_min": -2e7, "sig1_max": 1e6}
+
+    monkeypatch.setattr(report, "web_stress_state", state)
+    c = {"step": np.array([0.0, 1.0, 2.0, 3.0]), "force": np.array([0.0, 2e6, 3e6, 1e6])}
+    fields = {s: Path("fields.h5") for s in (0, 1, 2, 3, 4)}  # 4: abandoned
+    lines = report.peak_lines(fields, c, {})
+    assert seen == [2, 3] and "step 3, 1.000 MN" in lines[1]

@@ -465,8 +465,10 @@ def peak_lines(fields: dict[int, Path], c: dict[str, np.ndarray], case: dict) ->
     for label, i in (("peak", k), ("end", F.size - 1)):
         if label == "end" and i == k:
             continue
+        # (the end: the last committed step written; a run stopped right after a step-back
+        # has the abandoned step's fields beyond its last row of curves.csv)
         step = nearest_written_step(fields, c, float(abs(F[i]))) if label == "peak" \
-            else max(fields, default=None)
+            else max(set(fields) & set(c["step"].astype(int).tolist()), default=None)
         if step is None:
             continue
         j = int(np.flatnonzero(c["step"].astype(int) == step)[0])
