@@ -294,7 +294,7 @@ def test_load_control_first_again_above_the_limit_point():
         return SimpleNamespace(converged=True, iterations=2, lam=target, reason="")
 
     me = SimpleNamespace(lc=lc, log=lambda msg: None, limit_points=[], _step=step,
-                         history=np.array([0.0, 10.0]))
+                         history=np.array([0.0, 10.0]), _step_no=1)
     sg = Driver._segment(me, 0.0, 0)
     assert Driver._load_first(me, sg, 0.0, 10.0, 1.0, None)[0].lam == 0.2
     Driver._track_limit(me, sg, 1, 0.0, 0.0, 3.0, 1e-5, 1.0)  # up to 3.0

@@ -314,7 +314,7 @@ class Driver(LoadTargets):
                         k = key[3:]
                         sg[k] = None if np.isnan(v) else (  # (NaN = None)
                             bool(v) if isinstance(sg.get(k), bool) else
-                            int(v) if k in ("seg", "ext_step") else v)
+                            int(v) if k in ("seg", "ext_step", "load_paused_to") else v)
             while seg < nseg:
                 if lc["max_steps"] and step >= lc["max_steps"]:
                     self.log(f"stop: loading.max_steps = {lc['max_steps']} reached")

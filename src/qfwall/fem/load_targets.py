@@ -1,6 +1,6 @@
 """Load-level targets of :class:`qfwall.fem.driver.Driver` (a mixin: the methods use the
 driver's ``_step``, ``_revert``, ``_control_value``, ``_damage_increment``, ``log``,
-``lc``, ``s``, ``control``, ``path``, ``history`` and ``limit_points``).
+``lc``, ``s``, ``control``, ``path``, ``history``, ``limit_points`` and ``_step_no``).
 
 Load-level targets (``control = "indirect"``, ``targets = "load"``): the vertices are load
 factor levels, but every step is solved under indirect control: the monitor advances by the
@@ -52,7 +52,8 @@ class LoadTargets:
     def _segment(self, lam: float, seg: int) -> dict:
         """Bookkeeping of one segment: start and extreme of lambda, last slope, flags."""
         return {"seg": seg, "lam0": lam, "ext": lam, "ext_step": None, "slope": None,
-                "first": True, "flipped": False, "in_limit": False, "land_failed": False}
+                "first": True, "flipped": False, "in_limit": False, "land_failed": False,
+                "load_paused_to": -1}  # (loading.load_pause: last step without load control)
 
     def _load_target_attempt(self, sg: dict, lam: float, cval: float, end: float,
                              direction: float, inc: float, snap) -> tuple:
@@ -113,7 +114,7 @@ class LoadTargets:
         lc = self.lc
         if not lc.get("load_first", False) or sg["in_limit"]:
             return None
-        if getattr(self, "_step_no", 0) <= sg.get("load_paused_to", -1):
+        if self._step_no <= sg["load_paused_to"]:
             return None  # loading.load_pause: the monitor for a few steps after a failure
         largest = lc.get("max_load_increment") or np.inf
         if sg.get("dlam_load") is None:
@@ -145,7 +146,7 @@ class LoadTargets:
             pause = lc.get("load_pause", 0)
             if attempt == retries and pause:
                 # this step's cut attempts and the next ``pause`` steps (step numbers)
-                sg["load_paused_to"] = getattr(self, "_step_no", 0) + pause
+                sg["load_paused_to"] = self._step_no + pause
                 then += f" (and for the next {pause} step(s): loading.load_pause)"
             self.log(f"load control to lambda {target:.6g} failed ({res.reason}, "
                      f"{res.iterations} iterations): {then}; load increment {dl:.4g} -> "
