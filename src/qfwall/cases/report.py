@@ -460,6 +460,7 @@ def peak_lines(fields: dict[int, Path], c: dict[str, np.ndarray], case: dict) ->
     :func:`written_steps`) nearest the peak force, and at the last written step when the
     run went past the peak."""
     F = force_of(c)
+    steps = c["step"].astype(int)
     k = int(np.argmax(np.abs(F)))
     out = []
     for label, i in (("peak", k), ("end", F.size - 1)):
@@ -468,10 +469,10 @@ def peak_lines(fields: dict[int, Path], c: dict[str, np.ndarray], case: dict) ->
         # (the end: the last committed step written; a run stopped right after a step-back
         # has the abandoned step's fields beyond its last row of curves.csv)
         step = nearest_written_step(fields, c, float(abs(F[i]))) if label == "peak" \
-            else max(set(fields) & set(c["step"].astype(int).tolist()), default=None)
+            else max(set(fields).intersection(steps.tolist()), default=None)
         if step is None:
             continue
-        j = int(np.flatnonzero(c["step"].astype(int) == step)[0])
+        j = int(np.flatnonzero(steps == step)[0])
         st = web_stress_state(fields[step], step, case)
         out.append(f"web at the {label} (step {step}, {1e-6 * F[j]:.3f} MN): D > 0.5 in "
                    f"{st['damaged']:.1%} of the web ({st['tension']:.1%} tension cracks, "
