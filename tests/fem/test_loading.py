@@ -486,3 +486,36 @@ def test_load_pause_gives_the_monitor_the_next_steps():
     fail["on"] = False
     assert Driver._load_first(me, sg, 1.1, 10.0, 1.0, None)[0].converged
     assert targets[-2:] == [pytest.approx(1.2), pytest.approx(1.15)]
+
+
+def test_load_fast_iterations_grows_the_load_increment_alone():
+    """loading.load_fast_iterations = 30: a load-controlled step of 20 Newton iterations grows
+    the load increment (x grow) although it is not fast by fast_iterations = 15; 0 (the
+    default) falls back to fast_iterations, so the same step leaves it unchanged (the driver's
+    bookkeeping, on a stand-in for the solver)."""
+    from types import SimpleNamespace
+
+    from qfwall.fem.driver import Driver
+
+    lc = {"load_first": True, "load_increment": 0.1, "max_load_increment": None,
+          "load_retries": 0, "max_damage_increment": 0.0, "fast_iterations": 15, "grow": 2.0,
+          "load_pause": 0, "load_fast_iterations": 30}
+    targets: list[float] = []
+
+    def step(target, ctrl, seg):
+        targets.append(target)
+        return SimpleNamespace(converged=True, iterations=20, lam=target, reason="")
+
+    me = SimpleNamespace(lc=lc, log=lambda msg: None, _step=step, _revert=lambda snap: None,
+                         _step_no=1)
+    sg = Driver._segment(me, 0.0, 0)
+    Driver._load_first(me, sg, 0.0, 10.0, 1.0, None)
+    Driver._load_first(me, sg, 0.1, 10.0, 1.0, None)
+    Driver._load_first(me, sg, 0.3, 10.0, 1.0, None)
+    assert targets == pytest.approx([0.1, 0.3, 0.7])  # 0.1, 0.2, 0.4: grown after each step
+    lc["load_fast_iterations"] = 0  # as fast_iterations: 20 > 15, no growth
+    sg = Driver._segment(me, 0.0, 0)
+    targets.clear()
+    Driver._load_first(me, sg, 0.0, 10.0, 1.0, None)
+    Driver._load_first(me, sg, 0.1, 10.0, 1.0, None)
+    assert targets == pytest.approx([0.1, 0.2])

@@ -97,3 +97,34 @@ def test_secant_newton_keeps_the_elastic_steel_matrix(element):
     el, tg = runs["elastic"], runs["tangent"]
     assert el["u_tip_x"] == pytest.approx(tg["u_tip_x"], rel=1e-7)
     assert el["newton_iterations"] > 10 and tg["newton_iterations"] < el["newton_iterations"] / 3
+
+
+def test_bar_elements_in_canonical_order_and_restore_checks_it():
+    """Every bar element runs from its lexicographically smaller end (x, then y, then z) to
+    the larger one, whatever the mesh's vertex numbering: the fibre state (per Gauss point
+    along a -> b, per fibre of the a -> b frame) then means the same on every partition. A
+    checkpoint without the orientation keys (older runs) or with an element reversed is
+    refused instead of restored into mirrored fibres."""
+    from qfwall.cases.run import run_case
+    from qfwall.rebar.embed import canonical_order
+
+    x = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 2.0, 0.0], [1.0, 2.0, -1.0]])
+    verts = np.array([[1, 0], [1, 2], [3, 2], [2, 3]])
+    v, un = canonical_order(verts, verts, x)
+    assert np.array_equal(v, [[0, 1], [1, 2], [3, 2], [3, 2]]) and np.array_equal(un, v)
+
+    case = fem_checks.box_case("timoshenko", [620e6 * fem_checks.A, 0.0, 0.0], [0.0, 1.0], 0.5)
+    cp = run_case(case, None).couplings[0]
+    for bars in cp.bars:
+        d = bars.X[:, 1] - bars.X[:, 0]
+        first = np.argmax(d != 0.0, axis=1)
+        assert (d[np.arange(bars.n), first] > 0.0).all()
+    data = cp.checkpoint()
+    cp.restore(data)  # round trip
+    with pytest.raises(ValueError, match="orientation"):
+        cp.restore({k: v for k, v in data.items() if not k.endswith("_key_a")})
+    rev = dict(data)
+    rev["0_key_a"] = data["0_key_a"].copy()
+    rev["0_key_a"][0] += 1
+    with pytest.raises(ValueError, match="reversed"):
+        cp.restore(rev)

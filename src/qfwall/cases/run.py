@@ -152,6 +152,10 @@ SCHEMA = {
                           "at every step", int, check=non_negative),
         "load_increment": Key(0.0, "load_first: first load-factor increment of a segment "
                               "(0 = 2 % of the segment's range)", float, check=non_negative),
+        "load_fast_iterations": Key(0, "load_first: a load-controlled step with at most "
+                                    "this many Newton iterations grows the load increment "
+                                    "(x grow); 0 = fast_iterations", int,
+                                    check=non_negative),
         "max_load_increment": Key(0.0, "load_first: largest load-factor increment (0 = no "
                                   "limit)", float, check=non_negative),
         "limit_drop": Key(0.1, "targets = load: drop of the load factor below the segment's "

@@ -18,7 +18,8 @@ segment there (e.g. unload), ``"follow"`` goes on along the descending branch.
 
 ``load_first`` (with load-level targets): each step is first tried under load control,
 ``lambda + dlam`` toward the level (``dlam`` starts at ``load_increment``, grows by ``grow``
-after fast steps, halves after a failure), and only when that fails under indirect control
+after fast steps, i.e. of at most ``load_fast_iterations`` Newton iterations, default
+``fast_iterations``, halves after a failure), and only when that fails under indirect control
 of the monitor as above; past a limit point of the segment the monitor alone controls,
 until ``lambda`` rises above the limit point again: then load control comes first again,
 ``dlam`` from ``load_increment`` afresh (h = 0.03 m wall, session 12: without that reset the
@@ -137,7 +138,8 @@ class LoadTargets:
             if res.converged:
                 # (with load_retries: no growth on a step that needed a retry, as a cut
                 # monitor-controlled step does not grow either)
-                if res.iterations <= lc["fast_iterations"] and attempt == 0:
+                fast = lc.get("load_fast_iterations") or lc["fast_iterations"]
+                if res.iterations <= fast and attempt == 0:
                     sg["dlam_load"] = min(dl * lc["grow"], largest)
                 return res, last
             self._revert(snap)

@@ -60,6 +60,20 @@ def vertex_to_node(V: dolfinx.fem.FunctionSpace) -> np.ndarray:
     return out
 
 
+def canonical_order(verts: np.ndarray, un: np.ndarray,
+                    xdof: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Edges ``verts`` (n, 2) and their u nodes ``un`` with node ``a`` first in the
+    lexicographic order of the coordinates (x, then y, then z): the same on every partition.
+    dolfinx orders an edge's vertices by the rank's vertex numbering, which changes with the
+    partition (and from run to run under MPI: the owners of shared vertices are not fixed);
+    the fibre state is stored along a -> b, so a restart on another partition restored it
+    reversed (Gauss points swapped, fibres mirrored: h = 0.10 m wall, 2 ranks, session 18)."""
+    d = xdof[un[:, 1]] - xdof[un[:, 0]]
+    first = np.argmax(d != 0.0, axis=1)  # first coordinate in which a and b differ
+    flip = d[np.arange(d.shape[0]), first] < 0.0
+    return np.where(flip[:, None], verts[:, ::-1], verts), np.where(flip[:, None], un[:, ::-1], un)
+
+
 class RebarCoupling(Coupling):
     """Bar families embedded along edges of ``msh`` (see module docstring).
 
@@ -159,6 +173,7 @@ class RebarCoupling(Coupling):
             un = v2n[verts]
             if (un < 0).any():
                 raise ValueError(f"rebar family {fam.name!r}: edge vertex without a u node")
+            verts, un = canonical_order(verts, un, xdof)
             self.bars.append(BarElements(fam, xdof[un]))
             self._unodes.append(un)
             self._rnodes.append(w2n[p2sub[verts]] if fam.has_rotations else None)
@@ -269,7 +284,22 @@ class RebarCoupling(Coupling):
         data["w_anchor"] = np.array([self._w_anchor])
         for k, bars in enumerate(self.bars):  # partition-independent keys of the elements
             data[f"{k}_key"] = coordinate_keys(bars.X.mean(axis=1))
+            data[f"{k}_key_a"] = coordinate_keys(bars.X[:, 0])  # orientation (node a)
         return {key: v.copy() for key, v in data.items()}
+
+    def _check_orientation(self, k: int, saved_a: np.ndarray | None) -> None:
+        """The saved elements' node ``a`` must be this run's: the fibre state is stored per
+        Gauss point along a -> b and per fibre of the section in the a -> b frame."""
+        if saved_a is None:
+            raise ValueError("restart: rebar checkpoint without the elements' orientation "
+                             "(written before session 18, when a bar element's node order "
+                             "followed the partition's vertex numbering and a restart on "
+                             "another partition mixed up the fibre states): run again from "
+                             "the start")
+        bad = np.flatnonzero((saved_a != coordinate_keys(self.bars[k].X[:, 0])).any(axis=1))
+        if bad.size:
+            raise ValueError(f"restart: {bad.size} element(s) of bar family {k} are reversed "
+                             "against the checkpoint")
 
     def restore_from_ranks(self, data: list[Mapping[str, np.ndarray]]) -> None:
         """Restore from the checkpoints of all ranks of another partition: each element by
@@ -284,6 +314,8 @@ class RebarCoupling(Coupling):
                           coordinate_keys(bars.X.mean(axis=1)), f"elements of bar family {k}")
             for attr in ("eps_p", "p", "out"):
                 mine[f"{k}_{attr}"] = np.concatenate([d[f"{k}_{attr}"] for d in data])[idx]
+            if all(f"{k}_key_a" in d for d in data):
+                mine[f"{k}_key_a"] = np.concatenate([d[f"{k}_key_a"] for d in data])[idx]
         total = sum(float(np.asarray(d["w_anchor"])[0]) for d in data)
         mine["w_anchor"] = np.array([total if self.comm.rank == 0 else 0.0])
         self.restore(mine)  # this rank's checkpoint as if it had written it
@@ -295,7 +327,10 @@ class RebarCoupling(Coupling):
                 if v.shape != getattr(bars, attr).shape:
                     raise ValueError(f"rebar restore: {k}_{attr} has shape {v.shape}, expected "
                                      f"{getattr(bars, attr).shape} (same mesh and ranks)")
-                getattr(bars, attr)[...] = v
+        for k, bars in enumerate(self.bars):
+            self._check_orientation(k, data.get(f"{k}_key_a"))
+            for attr in ("eps_p", "p", "out"):
+                getattr(bars, attr)[...] = np.asarray(data[f"{k}_{attr}"])
             bars.revert()
         self._w_anchor = self._w_anchor_t = float(np.asarray(data["w_anchor"])[0])
         self._update_outputs()
