@@ -78,25 +78,30 @@ def test_secant_newton_keeps_the_elastic_steel_matrix(element):
     """System -> coupling plumbing of ``rebar.secant_steel``: with the concrete's secant Newton
     matrix a yielding bar is assembled with E (initial stiffness: a linear fixed point, here at
     the rate 1 - (k_c + Et A/L) / (k_c + E A/L) ~ 0.5 with the concrete as stiff as the bar),
-    with ``tangent`` with Et (Newton on the steel: a few iterations); the equilibria are the
+    with ``tangent`` with Et (Newton on the steel: a few iterations), with ``secant`` with the
+    incremental secant of the step: Et once the bar yields from the start of the step (as
+    Newton), between Et and E in the step where it starts to yield. The equilibria are the
     same (the residual does not depend on the matrix)."""
     from qfwall.cases.run import run_case
 
     Ec = fem_checks.ST.E * fem_checks.A / 0.04  # k_c = E_c A_c / L = E A / L (A_c = 0.04 m^2)
     F = 2 * 620e6 * fem_checks.A  # the bar carries about half: well past fy
     runs = {}
-    for steel in ("elastic", "tangent"):
-        case = fem_checks.box_case(element, [F, 0.0, 0.0], [0.0, 1.0], 1.0)
+    for steel in ("elastic", "tangent", "secant"):
+        case = fem_checks.box_case(element, [F, 0.0, 0.0], [0.0, 1.0, 2.0], 0.25)
         case["materials"]["soft"]["E"] = Ec
         case["solver"].update(tangent="secant", secant_max_iterations=400)
         case["rebar"]["secant_steel"] = steel
         drv = run_case(case, None)
-        assert drv.rows[-1]["load_factor"] == pytest.approx(1.0) and drv.cuts_total == 0
-        assert drv.rows[-1]["w_steel_dissipation"] > 0  # the bar yielded
-        runs[steel] = drv.rows[-1]
-    el, tg = runs["elastic"], runs["tangent"]
-    assert el["u_tip_x"] == pytest.approx(tg["u_tip_x"], rel=1e-7)
-    assert el["newton_iterations"] > 10 and tg["newton_iterations"] < el["newton_iterations"] / 3
+        assert drv.rows[-1]["load_factor"] == pytest.approx(2.0) and drv.cuts_total == 0
+        assert drv.rows[4]["w_steel_dissipation"] > 0  # the bar yields from step 4 on
+        runs[steel] = drv.rows
+    el, tg, sc = runs["elastic"], runs["tangent"], runs["secant"]
+    for row in (el[-1], sc[-1]):
+        assert row["u_tip_x"] == pytest.approx(tg[-1]["u_tip_x"], rel=1e-7)
+    its = {k: [r["newton_iterations"] for r in rows[6:]] for k, rows in runs.items()}
+    assert min(its["elastic"]) > 50 and max(its["tangent"]) <= 3  # steps 6-8: yielding on
+    assert its["secant"] == its["tangent"]
 
 
 def test_bar_elements_in_canonical_order_and_restore_checks_it():
@@ -128,3 +133,5 @@ def test_bar_elements_in_canonical_order_and_restore_checks_it():
     rev["0_key_a"][0] += 1
     with pytest.raises(ValueError, match="reversed"):
         cp.restore(rev)
+    with pytest.raises(ValueError, match="committed fibre strains"):
+        cp.restore({k: v for k, v in data.items() if not k.endswith("_eps")})

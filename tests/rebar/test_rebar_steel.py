@@ -97,7 +97,7 @@ def test_return_map_tangent_and_bad_input():
 
 @pytest.mark.parametrize("element", ["timoshenko", "truss"])
 def test_elastic_matrix_option_of_a_yielding_bar(element):
-    """evaluate(elastic_K=True): same internal forces; in the matrix a yielding bar keeps the
+    """evaluate(steel_K="elastic"): same internal forces; in the matrix a yielding bar keeps the
     elastic axial stiffness E A / L instead of Et A / L (initial-stiffness matrix)."""
     st = Steel()
     fam = BarFamily("b", 0.012, steel=st, element=element)
@@ -107,10 +107,43 @@ def test_elastic_matrix_option_of_a_yielding_bar(element):
     q = np.zeros((1, fam.ndofs))
     q[0, 3:6] = 0.01 * L * axis  # 1 % strain: yielding
     F, K = bars.evaluate(q)
-    Fe, Ke = bars.evaluate(q, elastic_K=True)
+    Fe, Ke = bars.evaluate(q, steel_K="elastic")
     np.testing.assert_array_equal(F, Fe)
     A = np.pi * 0.012**2 / 4
     d = np.zeros(fam.ndofs)
     d[3:6] = axis  # axial stretch mode
     assert d @ K @ d == pytest.approx(st.Et * A / L, rel=1e-3)
     assert d @ Ke @ d == pytest.approx(st.E * A / L, rel=1e-3)
+
+
+@pytest.mark.parametrize("element", ["timoshenko", "truss"])
+def test_secant_matrix_option_is_the_incremental_secant_of_the_step(element):
+    """evaluate(steel_K="secant"): same internal forces; the fibre modulus in the matrix is
+    (sigma - sigma_n) / (eps - eps_n) from the committed state (element.fibre_modulus): from
+    the virgin state to 1 % the secant sigma(1 %) / 1 %, from the committed 1 % on to 1.2 %
+    the hardening slope Et, back to 0.9 % the elastic E (hardening law of steel.py)."""
+    st = Steel()
+    fam = BarFamily("b", 0.012, steel=st, element=element)
+    axis = np.array([0.0, 0.6, 0.8])
+    L = 0.1
+    A = np.pi * 0.012**2 / 4
+    bars = BarElements(fam, np.array([[[0, 0, 0], axis * L]]))
+    d = np.zeros(fam.ndofs)
+    d[3:6] = axis  # axial stretch mode
+
+    def stretch(eps):
+        q = np.zeros((1, fam.ndofs))
+        q[0, 3:6] = eps * L * axis
+        F, K = bars.evaluate(q)
+        Fs, Ks = bars.evaluate(q, steel_K="secant")
+        np.testing.assert_array_equal(F, Fs)
+        return d @ Ks @ d * L / A
+
+    sig1 = st.fy + st.Et * (0.01 - st.fy / st.E)
+    assert stretch(0.01) == pytest.approx(sig1 / 0.01, rel=1e-3)
+    bars.commit()
+    assert stretch(0.012) == pytest.approx(st.Et, rel=1e-3)
+    assert stretch(0.009) == pytest.approx(st.E, rel=1e-3)
+    assert stretch(0.01) == pytest.approx(st.E, rel=1e-3)  # no increment: E
+    with pytest.raises(ValueError, match="steel_K"):
+        bars.evaluate(np.zeros((1, fam.ndofs)), steel_K="initial")

@@ -58,9 +58,10 @@ SCHEMA = {
                            "(clamped bar ends; embedded bars need none; moot for trusses)", list),
     "secant_steel": Key("elastic", "steel matrix while the concrete uses the secant Newton "
                         "matrix: elastic (initial stiffness E for yielding fibres: no "
-                        "near-mechanism where a yielding bar crosses an open crack) or tangent "
-                        "(elastoplastic); the residual, hence the equilibria, are the same",
-                        str, choices=("elastic", "tangent")),
+                        "near-mechanism where a yielding bar crosses an open crack), secant "
+                        "(incremental secant modulus from the committed fibre state, between "
+                        "Et and E) or tangent (elastoplastic); the residual, hence the "
+                        "equilibria, are the same", str, choices=("elastic", "secant", "tangent")),
     "steels": Table(STEEL, "steel grades by name ([rebar.steels.NAME]; table 5.2 defaults)"),
     "families": Table(FAMILY, "bar families ([rebar.families.NAME]); none = every bar group "
                       "of the mesh"),

@@ -23,6 +23,12 @@ hence a consistent tangent). The Euler-Bernoulli option is ``Phi = 0``: Hermite 
 ``kappa_3 = d theta_3/dx`` and ``kappa_psi = -d theta_2/dx``.
 
 Truss: axial strain ``e1 . (u_b - u_a)/L`` on a one-fibre section, one point.
+
+Fibre modulus in the matrix (``k_mode``): ``K_TANGENT`` the consistent ``Et`` of the return
+map; ``K_ELASTIC`` the initial ``E``; ``K_SECANT`` the incremental secant from the committed
+state, ``(sigma - sigma_n) / (eps - eps_n)`` with ``sigma_n = E (eps_n - eps_p_n)``
+(``E`` where ``eps = eps_n``): between ``E H / (E + H)`` and ``E`` for this law, the fixed
+point's modulus for a fibre that yields within the step (see :func:`fibre_modulus`).
 """
 
 from __future__ import annotations
@@ -38,6 +44,23 @@ N_GP_TRUSS = 1
 #: columns of the per-element output array
 OUT_N, OUT_EPS_P, OUT_W_EL, OUT_EPS_MAX = 0, 1, 2, 3
 N_OUT = 4
+#: fibre modulus of the element matrix (module docstring)
+K_TANGENT, K_ELASTIC, K_SECANT = 0, 1, 2
+
+
+@numba.njit(cache=True)
+def fibre_modulus(k_mode, E, Et, sig, eps, eps_c, eps_p_c):
+    """Fibre modulus of the matrix for ``k_mode`` (module docstring): ``Et`` (consistent),
+    ``E`` (initial) or the incremental secant ``(sig - E (eps_c - eps_p_c)) / (eps - eps_c)``
+    from the committed strain ``eps_c`` and plastic strain ``eps_p_c``."""
+    if k_mode == K_TANGENT:
+        return Et
+    if k_mode == K_ELASTIC:
+        return E
+    de = eps - eps_c
+    if de == 0.0:
+        return E
+    return (sig - E * (eps_c - eps_p_c)) / de
 
 
 @numba.njit(cache=True)
@@ -58,12 +81,14 @@ def frame(xa: np.ndarray, xb: np.ndarray):
 
 
 @numba.njit(cache=True)
-def beam_elements(X, q, eps_p_c, p_c, fib_y, fib_z, fib_A, E, fy, H, kGA, GJ, EI,
-                  timoshenko, want_K, elastic_K, F, K, eps_p_t, p_t, out):
+def beam_elements(X, q, eps_c, eps_p_c, p_c, fib_y, fib_z, fib_A, E, fy, H, kGA, GJ, EI,
+                  timoshenko, want_K, k_mode, F, K, eps_t, eps_p_t, p_t, out):
     """Internal forces ``F`` (n, 12), tangents ``K`` (n, 12, 12), trial state, outputs.
 
     ``X`` (n, 2, 3) node coordinates; ``q`` (n, 12) global dofs; committed fibre state
-    ``eps_p_c, p_c`` (n, 2, n_fibres) -> trial ``eps_p_t, p_t``; ``out`` (n, N_OUT):
+    ``eps_c, eps_p_c, p_c`` (n, 2, n_fibres: strain, plastic strain, cumulated plastic
+    strain) -> trial ``eps_t, eps_p_t, p_t``; ``k_mode`` the fibre modulus of ``K`` (module
+    docstring); ``out`` (n, N_OUT):
     axial force N (mean over Gauss points), area-weighted mean fibre plastic strain,
     elastic energy (J), largest |fibre strain|. With ``B_g`` the rows (eps, kappa_3,
     kappa_psi) at Gauss point g and ``S_g = sum_f A_f sigma_f (1, -y_f, -z_f)``:
@@ -138,6 +163,7 @@ def beam_elements(X, q, eps_p_c, p_c, fib_y, fib_z, fib_A, E, fy, H, kGA, GJ, EI
                 az = -fib_z[f]
                 eps_f = g0 + ay * g1 + az * g2
                 sig, Et, ep, pp = return_map(eps_f, eps_p_c[e, g, f], p_c[e, g, f], E, fy, H)
+                eps_t[e, g, f] = eps_f
                 eps_p_t[e, g, f] = ep
                 p_t[e, g, f] = pp
                 Af = fib_A[f]
@@ -146,7 +172,8 @@ def beam_elements(X, q, eps_p_c, p_c, fib_y, fib_z, fib_A, E, fy, H, kGA, GJ, EI
                 S1 += s * ay
                 S2 += s * az
                 if want_K:
-                    k = Af * (E if elastic_K else Et)
+                    k = Af * fibre_modulus(k_mode, E, Et, sig, eps_f, eps_c[e, g, f],
+                                           eps_p_c[e, g, f])
                     D00 += k
                     D01 += k * ay
                     D02 += k * az
@@ -208,12 +235,12 @@ def beam_elements(X, q, eps_p_c, p_c, fib_y, fib_z, fib_A, E, fy, H, kGA, GJ, EI
 
 
 @numba.njit(cache=True)
-def truss_elements(X, q, eps_p_c, p_c, A, E, fy, H, want_K, elastic_K, F, K, eps_p_t, p_t,
-                   out):
+def truss_elements(X, q, eps_c, eps_p_c, p_c, A, E, fy, H, want_K, k_mode, F, K, eps_t,
+                   eps_p_t, p_t, out):
     """Bar elements: ``F`` (n, 6), ``K`` (n, 6, 6), state (n, 1, 1), ``out`` (n, N_OUT).
 
     ``eps = e1 . (u_b - u_a) / L``, ``N = A sigma(eps)``, ``F = N [-e1, e1]``,
-    ``K = A Et / L [[e1 e1, -e1 e1], [-e1 e1, e1 e1]]``.
+    ``K = A E_k / L [[e1 e1, -e1 e1], [-e1 e1, e1 e1]]`` (``E_k``: :func:`fibre_modulus`).
     """
     n = X.shape[0]
     for e in range(n):
@@ -222,13 +249,14 @@ def truss_elements(X, q, eps_p_c, p_c, A, E, fy, H, want_K, elastic_K, F, K, eps
         e1 = d / L
         eps = e1 @ (q[e, 3:6] - q[e, 0:3]) / L
         sig, Et, ep, pp = return_map(eps, eps_p_c[e, 0, 0], p_c[e, 0, 0], E, fy, H)
+        eps_t[e, 0, 0] = eps
         eps_p_t[e, 0, 0] = ep
         p_t[e, 0, 0] = pp
         N = A * sig
         F[e, 0:3] = -N * e1
         F[e, 3:6] = N * e1
         if want_K:
-            c = A * (E if elastic_K else Et) / L
+            c = A * fibre_modulus(k_mode, E, Et, sig, eps, eps_c[e, 0, 0], eps_p_c[e, 0, 0]) / L
             for i in range(3):
                 for j in range(3):
                     k = c * e1[i] * e1[j]

@@ -44,6 +44,9 @@ from .element import OUT_EPS_MAX, OUT_EPS_P, OUT_N
 from .family import BarElements, BarFamily
 from .sparsity import extend_pattern
 
+#: committed per-element arrays of a BarElements that a checkpoint holds
+STATE = ("eps", "eps_p", "p", "out")
+
 
 def vertex_to_node(V: dolfinx.fem.FunctionSpace) -> np.ndarray:
     """Node (block dof) of each local vertex of a P1 space (-1 for vertices without one)."""
@@ -119,7 +122,8 @@ class RebarCoupling(Coupling):
         self.extend_pattern = True
         #: steel matrix when the concrete uses the secant matrix (``tangent`` is set by the
         #: system before each assembly): "elastic" (initial stiffness: a yielding bar across
-        #: an open crack keeps E, no near-mechanism) or "tangent" (elastoplastic)
+        #: an open crack keeps E, no near-mechanism), "secant" (incremental secant from the
+        #: committed state) or "tangent" (elastoplastic)
         self.secant_steel = "elastic"
         self._patterned = None
         self._anchor = (np.zeros(0, np.int32), np.zeros((0, 3)), np.zeros(0))
@@ -212,9 +216,9 @@ class RebarCoupling(Coupling):
             if bars.n == 0:
                 continue
             q = self._gather(k, u, th)
+            secant = getattr(self, "tangent", "") == "secant"
             F, K = bars.evaluate(q, want_K=A is not None,
-                                 elastic_K=self.secant_steel == "elastic"
-                                 and getattr(self, "tangent", "") == "secant")
+                                 steel_K=self.secant_steel if secant else "tangent")
             r = rows[k]
             if A is not None:
                 A.setValuesLocalRCV(r, r, K.astype(PETSc.ScalarType),
@@ -280,7 +284,8 @@ class RebarCoupling(Coupling):
     def checkpoint(self) -> dict[str, np.ndarray]:
         data = {}
         for k, bars in enumerate(self.bars):
-            data[f"{k}_eps_p"], data[f"{k}_p"], data[f"{k}_out"] = bars.eps_p, bars.p, bars.out
+            for attr in STATE:
+                data[f"{k}_{attr}"] = getattr(bars, attr)
         data["w_anchor"] = np.array([self._w_anchor])
         for k, bars in enumerate(self.bars):  # partition-independent keys of the elements
             data[f"{k}_key"] = coordinate_keys(bars.X.mean(axis=1))
@@ -312,8 +317,9 @@ class RebarCoupling(Coupling):
                                  "session 10); restart on the same ranks")
             idx = key_map(np.concatenate([d[f"{k}_key"] for d in data]),
                           coordinate_keys(bars.X.mean(axis=1)), f"elements of bar family {k}")
-            for attr in ("eps_p", "p", "out"):
-                mine[f"{k}_{attr}"] = np.concatenate([d[f"{k}_{attr}"] for d in data])[idx]
+            for attr in STATE:
+                if all(f"{k}_{attr}" in d for d in data):
+                    mine[f"{k}_{attr}"] = np.concatenate([d[f"{k}_{attr}"] for d in data])[idx]
             if all(f"{k}_key_a" in d for d in data):
                 mine[f"{k}_key_a"] = np.concatenate([d[f"{k}_key_a"] for d in data])[idx]
         total = sum(float(np.asarray(d["w_anchor"])[0]) for d in data)
@@ -322,14 +328,18 @@ class RebarCoupling(Coupling):
 
     def restore(self, data: Mapping[str, np.ndarray]) -> None:
         for k, bars in enumerate(self.bars):
-            for attr in ("eps_p", "p", "out"):
+            if f"{k}_eps" not in data:
+                raise ValueError("restart: rebar checkpoint without the committed fibre "
+                                 "strains (written before session 20, for the secant steel "
+                                 "matrix): run again from the start")
+            for attr in STATE:
                 v = np.asarray(data[f"{k}_{attr}"])
                 if v.shape != getattr(bars, attr).shape:
                     raise ValueError(f"rebar restore: {k}_{attr} has shape {v.shape}, expected "
                                      f"{getattr(bars, attr).shape} (same mesh and ranks)")
         for k, bars in enumerate(self.bars):
             self._check_orientation(k, data.get(f"{k}_key_a"))
-            for attr in ("eps_p", "p", "out"):
+            for attr in STATE:
                 getattr(bars, attr)[...] = np.asarray(data[f"{k}_{attr}"])
             bars.revert()
         self._w_anchor = self._w_anchor_t = float(np.asarray(data["w_anchor"])[0])

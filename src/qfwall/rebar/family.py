@@ -1,8 +1,8 @@
 """Bar families (diameter, steel, element type) and their element sets with fibre state.
 
 A :class:`BarElements` holds the elements of one family on one rank: node coordinates,
-the committed fibre state (plastic strain ``eps_p`` and cumulative plastic strain ``p``
-per element, Gauss point and fibre) and the trial state of the last evaluation.
+the committed fibre state (strain ``eps``, plastic strain ``eps_p`` and cumulative plastic
+strain ``p`` per element, Gauss point and fibre) and the trial state of the last evaluation.
 ``evaluate`` never touches the committed state; ``commit`` / ``revert`` accept or drop
 the trial state. No dolfinx here: the embedding (``embed.py``) feeds it dof vectors.
 """
@@ -13,11 +13,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .element import N_GP_BEAM, N_GP_TRUSS, N_OUT, OUT_W_EL, beam_elements, truss_elements
+from .element import (
+    K_ELASTIC,
+    K_SECANT,
+    K_TANGENT,
+    N_GP_BEAM,
+    N_GP_TRUSS,
+    N_OUT,
+    OUT_W_EL,
+    beam_elements,
+    truss_elements,
+)
 from .section import FibreSection, circular_section, shear_factor_circle, truss_section
 from .steel import Steel
 
 ELEMENTS = ("timoshenko", "euler_bernoulli", "truss")
+#: fibre modulus of the element matrix (element.py): consistent Et, initial E, incremental
+#: secant from the committed state
+STEEL_MATRICES = {"tangent": K_TANGENT, "elastic": K_ELASTIC, "secant": K_SECANT}
 
 
 @dataclass(frozen=True)
@@ -71,9 +84,11 @@ class BarElements:
         self.sec = sec
         self.ngp = N_GP_TRUSS if family.element == "truss" else N_GP_BEAM
         shape = (n, self.ngp, sec.A.size)
-        self.eps_p = np.zeros(shape)  # committed
+        self.eps = np.zeros(shape)  # committed
+        self.eps_p = np.zeros(shape)
         self.p = np.zeros(shape)
-        self.eps_p_t = np.zeros(shape)  # trial
+        self.eps_t = np.zeros(shape)  # trial
+        self.eps_p_t = np.zeros(shape)
         self.p_t = np.zeros(shape)
         self.out = np.zeros((n, N_OUT))  # committed outputs
         self.out_t = np.zeros((n, N_OUT))
@@ -87,30 +102,39 @@ class BarElements:
         return self.X.shape[0]
 
     def evaluate(self, q: np.ndarray, want_K: bool = True,
-                 elastic_K: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """Trial internal forces (n, ndofs) and tangents (n, ndofs, ndofs) from dofs ``q``;
-        ``elastic_K``: the fibres' elastic modulus in the matrix instead of the elastoplastic
-        tangent (the initial-stiffness matrix of the steel, for the secant Newton matrix)."""
+                 steel_K: str = "tangent") -> tuple[np.ndarray, np.ndarray]:
+        """Trial internal forces (n, ndofs) and matrices (n, ndofs, ndofs) from dofs ``q``;
+        ``steel_K`` the fibre modulus in the matrix: ``tangent`` (consistent, elastoplastic),
+        ``elastic`` (initial stiffness E) or ``secant`` (incremental secant from the
+        committed state), the last two for the secant Newton matrix."""
+        if steel_K not in STEEL_MATRICES:
+            raise ValueError(f"steel_K = {steel_K!r}: valid values are "
+                             f"{', '.join(map(repr, STEEL_MATRICES))}")
+        k_mode = STEEL_MATRICES[steel_K]
         fam, st, sec = self.family, self.family.steel, self.sec
         nd = fam.ndofs
         q = np.ascontiguousarray(q, dtype=np.float64).reshape(self.n, nd)
         F = np.zeros((self.n, nd))
         K = np.zeros((self.n, nd, nd) if want_K else (0, nd, nd))
         if fam.element == "truss":
-            truss_elements(self.X, q, self.eps_p, self.p, sec.area, st.E, st.fy, st.H,
-                           want_K, elastic_K, F, K, self.eps_p_t, self.p_t, self.out_t)
+            truss_elements(self.X, q, self.eps, self.eps_p, self.p, sec.area, st.E, st.fy,
+                           st.H, want_K, k_mode, F, K, self.eps_t, self.eps_p_t, self.p_t,
+                           self.out_t)
         else:
-            beam_elements(self.X, q, self.eps_p, self.p, sec.y, sec.z, sec.A, st.E, st.fy,
-                          st.H, self.kGA, self.GJ, self.EI, fam.element == "timoshenko",
-                          want_K, elastic_K, F, K, self.eps_p_t, self.p_t, self.out_t)
+            beam_elements(self.X, q, self.eps, self.eps_p, self.p, sec.y, sec.z, sec.A, st.E,
+                          st.fy, st.H, self.kGA, self.GJ, self.EI,
+                          fam.element == "timoshenko", want_K, k_mode, F, K, self.eps_t,
+                          self.eps_p_t, self.p_t, self.out_t)
         return F, K
 
     def commit(self) -> None:
+        self.eps[...] = self.eps_t
         self.eps_p[...] = self.eps_p_t
         self.p[...] = self.p_t
         self.out[...] = self.out_t
 
     def revert(self) -> None:
+        self.eps_t[...] = self.eps
         self.eps_p_t[...] = self.eps_p
         self.p_t[...] = self.p
         self.out_t[...] = self.out
