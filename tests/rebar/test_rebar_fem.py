@@ -135,3 +135,45 @@ def test_bar_elements_in_canonical_order_and_restore_checks_it():
         cp.restore(rev)
     with pytest.raises(ValueError, match="committed fibre strains"):
         cp.restore({k: v for k, v in data.items() if not k.endswith("_eps")})
+
+
+def test_secant_steel_retry_uses_its_matrix_only_after_a_failed_attempt():
+    """``rebar.secant_steel_retry``: the driver flags the attempts of a load step that follow
+    a failed one (``Coupling.retry``), cleared at the commit. With ``secant`` first and
+    ``elastic`` on retries, the step whose first attempt is forced to fail is redone (half
+    the increment) with the elastic steel matrix, slow as the elastic run, and the next step
+    is back to the secant one (Newton-like once the bar yields); the equilibria are those of
+    a run without the retry matrix."""
+    from qfwall.cases.run import build_driver
+
+    F = 2 * 620e6 * fem_checks.A
+    rows, flags = {}, {}
+    for retry in ("", "elastic"):
+        case = fem_checks.box_case("truss", [F, 0.0, 0.0], [0.0, 1.0, 2.0], 0.25)
+        case["materials"]["soft"]["E"] = fem_checks.ST.E * fem_checks.A / 0.04
+        case["solver"].update(tangent="secant", secant_max_iterations=400)
+        case["rebar"].update(secant_steel="secant", secant_steel_retry=retry)
+        d = build_driver(case, None)
+        failed, seen = [False], []
+
+        def hook(it, d=d, failed=failed, seen=seen):
+            seen.append((len(d.rows), d.couplings[0].retry))
+            if len(d.rows) == 7 and it == 1 and not failed[0]:
+                failed[0] = True
+                return True
+            return False
+
+        d.newton.fail_hook = hook
+        d.run()
+        rows[retry], flags[retry] = d.rows, seen
+        assert d.cuts_total == 1 and d.rows[-1]["load_factor"] == pytest.approx(2.0)
+    for seen in flags.values():
+        assert {r for n, r in seen if n != 7} == {False}  # cleared by every commit
+        assert [r for n, r in seen if n == 7][-1] is True  # the redo of step 7
+    its = {k: [r["newton_iterations"] for r in v] for k, v in rows.items()}
+    assert its["elastic"][7] > 50 and its[""][7] <= 3
+    assert its["elastic"][8:] == its[""][8:] and max(its[""][8:]) <= 3
+    assert rows["elastic"][-1]["u_tip_x"] == pytest.approx(rows[""][-1]["u_tip_x"], rel=1e-7)
+    with pytest.raises(CaseError, match="secant_steel_retry"):
+        fem_checks.resolve_case({**case, "rebar": {**case["rebar"],
+                                                   "secant_steel_retry": "initial"}})

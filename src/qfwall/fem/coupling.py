@@ -142,6 +142,10 @@ class Coupling(abc.ABC):
     """
 
     name: str = "coupling"
+    #: set by the driver before each Newton attempt: True when an attempt of the same load
+    #: step has failed since the last commit (a coupling may then use a more robust matrix,
+    #: e.g. ``rebar.secant_steel_retry``)
+    retry: bool = False
 
     def spaces(self, V: dolfinx.fem.FunctionSpace) -> list[dolfinx.fem.FunctionSpace]:
         """Extra unknown fields (e.g. rebar rotations: a P1 vector space on the 1D submesh

@@ -80,6 +80,7 @@ class Driver(LoadTargets):
         self.comm = problem.mesh.comm
         self.log = log or RunLog(None, self.comm.rank)
         self.couplings = problem.system.couplings
+        self._failed_in_step = False  # an attempt of the current step failed (Coupling.retry)
         self.history = np.asarray(loading["history"], dtype=float)
         if self.history.size < 2:
             raise ValueError(f"loading.history = {loading['history']!r}: give >= 2 vertices")
@@ -203,7 +204,10 @@ class Driver(LoadTargets):
                 if control is not None:
                     lam = lam_n + beta * (lam_n - lam_p)
                 self.predicted += 1
+        for c in self.couplings:
+            c.retry = self._failed_in_step
         res = self.newton.step(lam, control)
+        self._failed_in_step = self._failed_in_step or not res.converged
         if res.converged and res.floor:
             self.log(f"step {self._step_no}: {res.reason}")
         for key in ("all",) if res.converged else ("all", "failed"):
@@ -487,6 +491,7 @@ class Driver(LoadTargets):
         return self.comm.allreduce(local, op=MPI.MAX)
 
     def _commit(self) -> None:
+        self._failed_in_step = False
         self.p.state.commit()
         for c in self.couplings:
             c.commit()

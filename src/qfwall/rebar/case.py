@@ -62,6 +62,12 @@ SCHEMA = {
                         "(incremental secant modulus from the committed fibre state, between "
                         "Et and E) or tangent (elastoplastic); the residual, hence the "
                         "equilibria, are the same", str, choices=("elastic", "secant", "tangent")),
+    "secant_steel_retry": Key("", "steel matrix as secant_steel, in the attempts of a load "
+                              "step after one has failed (cut, or load control handing over "
+                              "to the monitor); \"\" = secant_steel throughout. "
+                              "secant_steel = \"secant\" with \"elastic\" here: the fast "
+                              "secant first, the robust initial stiffness on the retries",
+                              str, choices=("", "elastic", "secant", "tangent")),
     "steels": Table(STEEL, "steel grades by name ([rebar.steels.NAME]; table 5.2 defaults)"),
     "families": Table(FAMILY, "bar families ([rebar.families.NAME]); none = every bar group "
                       "of the mesh"),
@@ -148,6 +154,7 @@ def build(cfg: dict, problem: Any) -> list[Coupling]:
     for p in cfg["fixed_rotations"]:
         cp.fix_rotation_at(np.asarray(p, dtype=float))
     cp.secant_steel = cfg["secant_steel"]
+    cp.secant_steel_retry = cfg["secant_steel_retry"]
     return [cp]
 
 

@@ -125,6 +125,9 @@ class RebarCoupling(Coupling):
         #: an open crack keeps E, no near-mechanism), "secant" (incremental secant from the
         #: committed state) or "tangent" (elastoplastic)
         self.secant_steel = "elastic"
+        #: ... in an attempt that follows a failed one of the same step (``Coupling.retry``);
+        #: "" = secant_steel throughout
+        self.secant_steel_retry = ""
         self._patterned = None
         self._anchor = (np.zeros(0, np.int32), np.zeros((0, 3)), np.zeros(0))
         self._w_anchor = self._w_anchor_t = 0.0  # elastic energy of the twist anchors (J)
@@ -217,8 +220,7 @@ class RebarCoupling(Coupling):
                 continue
             q = self._gather(k, u, th)
             secant = getattr(self, "tangent", "") == "secant"
-            F, K = bars.evaluate(q, want_K=A is not None,
-                                 steel_K=self.secant_steel if secant else "tangent")
+            F, K = bars.evaluate(q, want_K=A is not None, steel_K=self._steel_K(secant))
             r = rows[k]
             if A is not None:
                 A.setValuesLocalRCV(r, r, K.astype(PETSc.ScalarType),
@@ -251,6 +253,15 @@ class RebarCoupling(Coupling):
             idx = 3 * nodes[:, None] + np.arange(3, dtype=np.int32)
             out.append(layout.local_index(self.field_indices[1], idx.ravel()).reshape(-1, 3))
         return out
+
+    def _steel_K(self, secant: bool) -> str:
+        """Fibre modulus of the steel matrix (``BarElements.evaluate``): the elastoplastic
+        tangent with the consistent concrete matrix; with the secant one ``secant_steel``,
+        or ``secant_steel_retry`` once an attempt of the step has failed."""
+        if not secant:
+            return "tangent"
+        return self.secant_steel_retry if self.retry and self.secant_steel_retry \
+            else self.secant_steel
 
     def commit(self) -> None:
         for bars in self.bars:
