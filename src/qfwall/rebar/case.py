@@ -21,7 +21,7 @@ from qfwall.cases.config import CaseError, Key, Table, non_negative, positive
 from qfwall.fem.coupling import Coupling, register_coupling
 
 from .embed import RebarCoupling
-from .family import ELEMENTS, BarFamily
+from .family import ELEMENTS, STEEL_MATRICES, BarFamily
 from .steel import TABLE_5_2, Steel
 
 STEEL = {
@@ -61,13 +61,13 @@ SCHEMA = {
                         "near-mechanism where a yielding bar crosses an open crack), secant "
                         "(incremental secant modulus from the committed fibre state, between "
                         "Et and E) or tangent (elastoplastic); the residual, hence the "
-                        "equilibria, are the same", str, choices=("elastic", "secant", "tangent")),
+                        "equilibria, are the same", str, choices=tuple(STEEL_MATRICES)),
     "secant_steel_retry": Key("", "steel matrix as secant_steel, in the attempts of a load "
                               "step after one has failed (cut, or load control handing over "
                               "to the monitor); \"\" = secant_steel throughout. "
                               "secant_steel = \"secant\" with \"elastic\" here: the fast "
                               "secant first, the robust initial stiffness on the retries",
-                              str, choices=("", "elastic", "secant", "tangent")),
+                              str, choices=("", *STEEL_MATRICES)),
     "steels": Table(STEEL, "steel grades by name ([rebar.steels.NAME]; table 5.2 defaults)"),
     "families": Table(FAMILY, "bar families ([rebar.families.NAME]); none = every bar group "
                       "of the mesh"),
