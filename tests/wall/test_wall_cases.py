@@ -199,7 +199,7 @@ def test_restart_on_another_partition(tmp_path):
 
     sets = ["loading.history=[0.0, 0.3]", "loading.load_increment=0.05",
             "loading.max_load_increment=0.05", "output.fields=false",
-            "output.checkpoint_every=2"]
+            "output.checkpoint_every=2", "solver.rtol=1e-6"]
 
     def mpi(n, out, more):
         r = subprocess.run(["mpirun", "-n", str(n), sys.executable, wall_run.__file__,
@@ -217,12 +217,13 @@ def test_restart_on_another_partition(tmp_path):
     ca, cb = read_run(a)[0], read_run(b)[0]
     assert ca["step"].size > 4 and np.array_equal(ca["load_factor"], cb["load_factor"])
     assert ca["load_factor"][-1] == pytest.approx(0.3)
-    # same states up to the rank count's rounding, which Newton (rtol 5e-3) carries into
-    # its iterates: 1e-9 over the first steps, 3e-6 at the last (measured)
+    # same states up to the rank count's rounding. With the case's rtol (5e-3) Newton carries
+    # that rounding into its iterates (1.1e-5 x scale on w_steel_elastic at the last step,
+    # 1.5e-5 on one CI run, session 22), which measures the tolerance, not the restart; with
+    # rtol 1e-6 both continuations agree to the 12 digits of curves.csv (measured)
     for k in ("u9_u10", "w_D_total", "w_ext_total", "w_steel_elastic"):
         scale = np.abs(ca[k]).max()
-        assert scale > 0 and np.allclose(ca[k], cb[k], rtol=0, atol=2e-5 * scale), k
-        assert np.allclose(ca[k][:4], cb[k][:4], rtol=0, atol=1e-7 * scale), k
+        assert scale > 0 and np.allclose(ca[k], cb[k], rtol=0, atol=1e-9 * scale), k
 
 
 def test_case_toml_written(short_cycle):
