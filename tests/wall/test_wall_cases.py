@@ -173,7 +173,8 @@ def test_report_writes_figures(short_cycle):
 def test_monotonic_same_curve_on_two_ranks(tmp_path):
     """The first steps of the monotonic case (random eps0 keyed by global cell index)."""
     sets = ["loading.history=[0.0, 0.5]", "loading.increment=1.5e-5",
-            "loading.max_increment=1.5e-5", "loading.max_steps=4", "output.fields=false"]
+            "loading.max_increment=1.5e-5", "loading.max_steps=4", "output.fields=false",
+            "solver.rtol=1e-6"]  # (the case's 5e-3 would compare Newton's tolerance)
     curves = {}
     for n in (1, 2):
         out = tmp_path / f"r{n}"
@@ -186,7 +187,7 @@ def test_monotonic_same_curve_on_two_ranks(tmp_path):
     assert np.array_equal(a["load_factor"], b["load_factor"])
     for k in ("u9_u10", "w_D_total", "w_ext_total"):
         scale = np.abs(a[k]).max()
-        assert np.allclose(a[k], b[k], rtol=0, atol=1e-6 * scale), k
+        assert np.allclose(a[k], b[k], rtol=0, atol=1e-9 * scale), k
 
 
 @pytest.mark.mpi
