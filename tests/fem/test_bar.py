@@ -196,7 +196,7 @@ def test_step_back_after_a_dead_end(run, tmp_path):
     first6 = next(s for n, b, s in starts if n == 6 and b == 0)
     redo = next(s for n, b, s in starts if n == 6 and b == 1)
     np.testing.assert_array_equal(first6, redo)
-    assert "back to the state of step 5" in (tmp_path / "log.txt").read_text()
+    assert "back 1 step to the state of step 5" in (tmp_path / "log.txt").read_text()
     lam0 = np.array([r["load_factor"] for r in ref.rows])
     R0 = np.array([r["reaction"] for r in ref.rows])
     k = int(np.argmax(np.abs(R0)))
@@ -205,3 +205,59 @@ def test_step_back_after_a_dead_end(run, tmp_path):
     pre = lam <= lam0[k]
     np.testing.assert_allclose(R[pre], np.interp(lam[pre], lam0[: k + 1], R0[: k + 1]),
                                rtol=0, atol=2e-3 * abs(R0[k]))
+
+
+def test_deeper_step_back_when_the_redo_fails_again(run, tmp_path):
+    """loading.step_back_depth: step 7 fails (forced) until two step backs are spent. The
+    first goes back one step (to step 5); its redo commits and the next step fails again
+    before the run got past the failure, so the second goes back two steps (to step 4),
+    starts from that state exactly, and the run goes on along the same curve."""
+    sets = FAST + ["output.fields=false", "loading.max_steps=14"]
+    ref = run(bar_case(sets))
+    d = build_driver(bar_case(sets + ["loading.max_step_backs=4",
+                                      "loading.step_back_depth=3"]), tmp_path)
+    starts = []
+
+    def hook(it):
+        if it == 0:
+            starts.append((len(d.rows), d.step_backs, d.p.state.state.copy()))
+        return len(d.rows) == 7 and d.step_backs < 2
+
+    d.newton.fail_hook = hook
+    d.run()
+    d.log.close()
+    assert d.step_backs == 2
+    log = (tmp_path / "log.txt").read_text()
+    assert "back 1 step to the state of step 5" in log
+    assert "back 2 steps to the state of step 4" in log
+    steps = [r["step"] for r in d.rows]
+    assert steps[:5] == list(range(5)) and np.all(np.diff(steps) > 0)
+    assert list(_curves(tmp_path / "curves.csv")["step"]) == steps
+    first5 = next(s for n, b, s in starts if n == 5 and b == 0)
+    redo5 = next(s for n, b, s in starts if n == 5 and b == 2)
+    np.testing.assert_array_equal(first5, redo5)
+    lam0 = np.array([r["load_factor"] for r in ref.rows])
+    R0 = np.array([r["reaction"] for r in ref.rows])
+    k = int(np.argmax(np.abs(R0)))
+    lam = np.array([r["load_factor"] for r in d.rows])
+    R = np.array([r["reaction"] for r in d.rows])
+    pre = lam <= lam0[k]
+    np.testing.assert_allclose(R[pre], np.interp(lam[pre], lam0[: k + 1], R0[: k + 1]),
+                               rtol=0, atol=2e-3 * abs(R0[k]))
+
+
+def test_step_backs_stop_at_the_smallest_increment(tmp_path):
+    """A dead end that no step back passes (step 7 fails whatever the state): each redo
+    quarters the increment, and the run fails with a message once the next one would be
+    below loading.min_increment, not after max_step_backs redos of ever smaller steps."""
+    from qfwall.fem.driver import RunFailed
+
+    d = build_driver(bar_case(FAST + ["output.fields=false", "loading.max_steps=14",
+                                      "loading.max_step_backs=40",
+                                      "loading.min_increment=1e-4"]), tmp_path)
+    d.newton.fail_hook = lambda it: len(d.rows) == 7
+    with pytest.raises(RunFailed, match="no step back is left.*min_increment"):
+        d.run()
+    d.log.close()
+    # increments from 0.01 grown to <= 0.03: quartered, at most 5 redos stay above 1e-4
+    assert 1 <= d.step_backs <= 5

@@ -189,6 +189,12 @@ SCHEMA = {
                               "the state before the last committed step and redo it with a "
                               "quarter of its increment, at most this many times per run (0 = "
                               "off: the run fails)", int, check=non_negative),
+        "step_back_depth": Key(1, "max_step_backs: the states before this many committed steps "
+                               "are kept; a step back goes one step back, or one more than the "
+                               "last one when the run failed again before it got past the step "
+                               "that failed then, and deeper where the redo increment would be "
+                               "below min_increment (no state left: the run fails)", int,
+                               check=positive),
         "max_steps": Key(0, "stop after this many steps; 0 = no limit", int, check=non_negative),
         "stop_fraction": Key(0.0, "stop once past the peak when |reaction| < this x peak", float,
                              check=in_range(0.0, 1.0)),

@@ -29,10 +29,17 @@ checkpoint without the state before) has none.
 ``max_step_backs = N``: when a step fails even with the smallest increment, the driver may go
 back to the state before the last committed step (kept in memory: fields, material and
 rebar states, stepping bookkeeping) and redo that step with a quarter of its increment, at
-most N times per run and once per committed step: a step accepted within the (loose)
-tolerance can be an equilibrium from which no continuation converges. The abandoned step's
-row is removed from ``curves.csv`` (step numbers skip it); its fields stay in the ParaView
-file.
+most N times per run: a step accepted within the (loose) tolerance can be an equilibrium
+from which no continuation converges. The abandoned step's row is removed from
+``curves.csv`` (step numbers skip it); its fields stay in the ParaView file.
+``step_back_depth = K`` keeps the states before the last K committed steps. A step back
+goes back L of them: L = 1, or one more than the last step back's L when the run failed
+again before it had committed L + 1 steps since (it never got past the step that failed),
+at most the K kept. Where a single step back is redone onto the same dead end over and over
+(its redo increment a quarter each time, down to 1e-24 m: wall, secant steel, session 21),
+the deeper ones redo a longer stretch of the path with smaller steps. A step back whose redo
+increment would fall below ``min_increment`` goes one step deeper instead, and the run
+fails when there is none left.
 
 ``predictor = "secant"``: a step's Newton iteration starts from the secant extrapolation of
 the last two committed states, ``u_n + beta (u_n - u_{n-1})`` with ``beta`` the ratio of the
@@ -120,8 +127,11 @@ class Driver(LoadTargets):
         #: (lambda, control value) of the committed state
         self._now: tuple[float, float] = (0.0, 0.0)
         self.predicted = 0  # attempts started from an extrapolated state
-        #: the state before the last committed step (loading.max_step_backs), or None
-        self._back: dict | None = None
+        #: the states before the last committed steps, oldest first (loading.max_step_backs,
+        #: at most loading.step_back_depth of them)
+        self._backs: list[dict] = []
+        self._back_level = 0   # L of the last step back (0: none yet)
+        self._since_back = 0   # steps committed since the last step back
         self.step_backs = 0
         #: output.residuals: residuals.jsonl (rank 0), one line per Newton attempt
         self._res_file = None
@@ -378,8 +388,7 @@ class Driver(LoadTargets):
                              f"cut {cuts}: increment {inc:.4g} -> {inc / 2:.4g}")
                     inc /= 2.0
                     if cuts > lc["max_cuts"] or inc < lc["min_increment"]:
-                        if self._back is not None and \
-                                self.step_backs < lc.get("max_step_backs", 0):
+                        if self._backs and self.step_backs < lc.get("max_step_backs", 0):
                             stepped_back = True
                             break
                         raise RunFailed(f"step {step + 1} failed after {cuts} cuts "
@@ -387,6 +396,12 @@ class Driver(LoadTargets):
                                         f"or cuts > {lc['max_cuts']})")
                 if stepped_back:
                     b = self._step_back(step + 1, curves)
+                    if b is None:
+                        raise RunFailed(f"step {step + 1} failed after {cuts} cuts and no step "
+                                        "back is left whose redo increment is at least "
+                                        f"loading.min_increment {lc['min_increment']:.3g} "
+                                        f"(loading.step_back_depth "
+                                        f"{lc.get('step_back_depth', 1)})")
                     step, seg, lam, cval, inc, peak, past_peak, sg = (
                         b["step"], b["seg"], b["lam"], b["cval"], b["inc"], b["peak"],
                         b["past_peak"], b["sg"])
@@ -396,7 +411,8 @@ class Driver(LoadTargets):
                     before["fields"] = snap
                     before["state"] = self.p.state.state.copy()
                     before["couplings"] = [c.checkpoint() for c in self.couplings]
-                    self._back = before
+                    self._backs = [*self._backs, before][-lc.get("step_back_depth", 1):]
+                self._since_back += 1
                 self._commit()
                 step += 1
                 self._prev = (snap, lam, cval, seg)
@@ -458,10 +474,20 @@ class Driver(LoadTargets):
             self.timers = {**t, "total": total}
         return self.rows
 
-    def _step_back(self, failed: int, curves: CurveWriter | None) -> dict:
-        """Go back to the state before the last committed step (``loading.max_step_backs``);
-        the bookkeeping to resume with, the step number set past the failed one."""
-        b, self._back = self._back, None
+    def _step_back(self, failed: int, curves: CurveWriter | None) -> dict | None:
+        """Go back L committed steps (``loading.max_step_backs``, ``step_back_depth``: module
+        docstring); the bookkeeping to resume with, the step number set past the failed one,
+        or None when no kept state gives a redo increment >= ``min_increment``."""
+        level = self._back_level + 1 if self._since_back <= self._back_level else 1
+        level = min(level, len(self._backs))
+        while level <= len(self._backs) and \
+                self._backs[-level]["inc"] / 4.0 < self.lc["min_increment"]:
+            level += 1
+        if level > len(self._backs):
+            return None
+        b = self._backs[-level]
+        del self._backs[-level:]
+        self._back_level, self._since_back = level, 0
         self.step_backs += 1
         q = self.p.state
         q.state[:] = b["state"]
@@ -477,11 +503,13 @@ class Driver(LoadTargets):
         sg = b["sg"]
         if sg is not None and sg.get("dlam_load") is not None:
             sg["dlam_load"] /= 4.0
-        self.log(f"step {failed} failed with the smallest increment: back to the state of step "
-                 f"{b['step']} (lambda {b['lam']:.6g}); step {abandoned} abandoned (its row "
-                 f"removed from curves.csv, its fields stay in the ParaView file), redone with "
-                 f"increment {b['inc']:.4g} -> {b['inc'] / 4:.4g} (step back {self.step_backs} "
-                 f"of {self.lc['max_step_backs']})")
+        gone = (f"step {abandoned} abandoned (its row" if level == 1 else
+                f"the {level} steps after it abandoned (their rows")
+        self.log(f"step {failed} failed with the smallest increment: back {level} step"
+                 f"{'s' if level > 1 else ''} to the state of step {b['step']} (lambda "
+                 f"{b['lam']:.6g}); {gone} removed from curves.csv, fields stay in the ParaView "
+                 f"file), redone with increment {b['inc']:.4g} -> {b['inc'] / 4:.4g} (step back "
+                 f"{self.step_backs} of {self.lc['max_step_backs']})")
         return {**b, "step": abandoned, "inc": b["inc"] / 4.0, "sg": sg}
 
     def _damage_increment(self) -> float:
