@@ -150,15 +150,64 @@ def test_secant_form_equals_the_36_component_form():
     d.run()
     s = d.p.system
     assert s.q.state[:, 0].max() > 0.5 and s.q.idx_el.size > 0
-    s.q.tangent = "secant"
-    s.q.update()
+    q = s.q
+    q.tangent = "secant"
+    q.update()
     A1 = s.jacobian().copy()
-    a_sec, s.a_secant = s.a_secant, s.a  # the general form, fed with the secant C
+    # the general form, fed with the secant C of the damage points (the elastic points'
+    # rows of C are their constant elastic tangent)
+    from qfwall.fem.secant import secant_of_trial
+
+    dm = q.idx_dm
+    C_sec = secant_of_trial(q.trial[dm], q.props[dm], q.state[dm])
+    q.C.x.array.reshape(-1, 36)[q.qdofs[dm]] = C_sec.reshape(dm.size, 36)
+    a_sec, s.a_secant = s.a_secant, s.a
     A2 = s.jacobian().copy()
     s.a_secant = a_sec
     s.q.tangent = "consistent"
     A1.axpy(-1.0, A2)
     assert A1.norm() <= 1e-13 * A2.norm()
+
+
+def test_split_matrix_equals_the_one_of_all_cells():
+    """The Newton matrix of a system with elastic cells (their constant part assembled once
+    and added) equals the one-form assembly over all cells, consistent and secant, and
+    again after later steps (the elastic part is not added twice)."""
+    import dolfinx
+    import dolfinx.fem.petsc as fpetsc
+    import ufl
+    from petsc4py import PETSc
+
+    from qfwall.fem.state import mandel_strain
+
+    case = bar_case(FAST + ["loading.history=[0.0, 0.1]", "solver.tangent=auto"],
+                    extra={"mesh": {"regions": {"cap": {"box": [0.0, 0.0, 0.0, 0.02, 0.04,
+                                                                0.04]}}},
+                           "materials": {"cap": {"regions": ["cap"], "elastic": True,
+                                                 "E": 40e9, "nu": 0.25}}})
+    d = build_driver(case, None)
+    d.run()
+    s = d.p.system
+    q = s.q
+    assert s.A_el is not None and q.state[:, 0].max() > 0.5
+    du, v = ufl.TrialFunction(s.V), ufl.TestFunction(s.V)
+    Cm = ufl.as_matrix([[q.C[6 * i + j] for j in range(6)] for i in range(6)])
+    a_all = dolfinx.fem.form(ufl.inner(ufl.dot(Cm, mandel_strain(du)), mandel_strain(v)) * q.dx)
+    from qfwall.fem.secant import secant_of_trial
+
+    for tangent in ("consistent", "secant", "consistent"):
+        q.tangent = tangent
+        q.update()
+        A1 = s.jacobian().copy()
+        if tangent == "secant":  # C of the secant matrix on the damage points
+            dm = q.idx_dm
+            C_sec = secant_of_trial(q.trial[dm], q.props[dm], q.state[dm])
+            q.C.x.array.reshape(-1, 36)[q.qdofs[dm]] = C_sec.reshape(dm.size, 36)
+        A2 = fpetsc.assemble_matrix(a_all)
+        A2.assemble()
+        A1.axpy(-1.0, A2, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+        assert A1.norm() <= 1e-13 * A2.norm(), tangent
+    q.tangent = "consistent"
 
 
 def test_cholesky_and_blr_give_the_same_solve():

@@ -22,6 +22,7 @@ import numpy as np
 import ufl
 from mpi4py import MPI
 
+from qfwall.fem.jit import jit_options
 from qfwall.material import layout as L
 
 SQRT2 = np.sqrt(2.0)
@@ -37,33 +38,66 @@ def mandel_strain(u) -> ufl.core.expr.Expr:
 
 
 @numba.njit(cache=True)
+def _elastic_point(p, eps, state_n, props, sig, state_new, status):  # pragma: no cover
+    """Point ``p``: stress and trial state of :func:`elastic_update`, not the tangent;
+    returns the Lame coefficients ``(lambda, 2G)``."""
+    E = props[p, L.P_E]
+    nu = props[p, L.P_NU]
+    lam = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
+    two_g = E / (1.0 + nu)
+    tr = eps[p, 0] + eps[p, 1] + eps[p, 2]
+    for j in range(L.NSTATE):
+        state_new[p, j] = state_n[p, j]
+    for i in range(6):
+        sig[p, i] = two_g * eps[p, i] + (lam * tr if i < 3 else 0.0)
+    dw = 0.0
+    for i in range(6):
+        dw += 0.5 * (state_n[p, 20 + i] + sig[p, i]) * (eps[p, i] - state_n[p, 26 + i])
+        state_new[p, 20 + i] = sig[p, i]
+        state_new[p, 26 + i] = eps[p, i]
+    state_new[p, L.W_EXT] = state_n[p, L.W_EXT] + dw
+    status[p] = 0
+    return lam, two_g
+
+
+@numba.njit(cache=True)
 def elastic_update(eps, state_n, props, sig, tangent, state_new, status):  # pragma: no cover
     """Linear elasticity with the kernel's signature (elastic regions: no damage state).
 
     ``sig = C eps`` with ``C = 2G I + lambda m m^T`` in Mandel form; updates ``sig``, ``eps``
     and ``w_ext`` (trapezoid) in ``state_new``; ``D`` stays 0. Returns the failed count.
     """
-    n = eps.shape[0]
-    for p in range(n):
-        E = props[p, L.P_E]
-        nu = props[p, L.P_NU]
-        lam = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
-        two_g = E / (1.0 + nu)
-        tr = eps[p, 0] + eps[p, 1] + eps[p, 2]
-        for j in range(L.NSTATE):
-            state_new[p, j] = state_n[p, j]
+    for p in range(eps.shape[0]):
+        lam, two_g = _elastic_point(p, eps, state_n, props, sig, state_new, status)
         for i in range(6):
-            sig[p, i] = two_g * eps[p, i] + (lam * tr if i < 3 else 0.0)
             for j in range(6):
                 tangent[p, i, j] = (two_g if i == j else 0.0) + (lam if (i < 3 and j < 3) else 0.0)
-        dw = 0.0
-        for i in range(6):
-            dw += 0.5 * (state_n[p, 20 + i] + sig[p, i]) * (eps[p, i] - state_n[p, 26 + i])
-            state_new[p, 20 + i] = sig[p, i]
-            state_new[p, 26 + i] = eps[p, i]
-        state_new[p, L.W_EXT] = state_n[p, L.W_EXT] + dw
-        status[p] = 0
     return 0
+
+
+@numba.njit(cache=True)
+def elastic_update_at(idx, eps, state_n, props, sig, state_new, status):  # pragma: no cover
+    """:func:`elastic_update` of the points ``idx`` of full-size arrays, in place (no
+    gathered copies; the constant tangent is not written: see ``QuadratureState``)."""
+    for p in idx:
+        _elastic_point(p, eps, state_n, props, sig, state_new, status)
+    return 0
+
+
+@numba.njit(cache=True)
+def gather_rows(src, idx, out):  # pragma: no cover
+    """``out[k] = src[idx[k]]`` (2D), without the temporaries of NumPy's fancy indexing."""
+    for k in range(idx.size):
+        for j in range(src.shape[1]):
+            out[k, j] = src[idx[k], j]
+
+
+@numba.njit(cache=True)
+def scatter_rows(src, idx, out):  # pragma: no cover
+    """``out[idx[k]] = src[k]`` (2D)."""
+    for k in range(idx.size):
+        for j in range(src.shape[1]):
+            out[idx[k], j] = src[k, j]
 
 
 def damage_kernel() -> Callable:
@@ -116,7 +150,9 @@ class QuadratureState:
         self.dx = ufl.Measure("dx", domain=msh,
                               metadata={"quadrature_degree": qdeg, "quadrature_scheme": "default"})
         self.cells = np.arange(self.num_cells, dtype=np.int32)
-        self.strain_expr = dolfinx.fem.Expression(mandel_strain(u), ipts)
+        self.strain_expr = dolfinx.fem.Expression(mandel_strain(u), ipts,
+                                                  jit_options=jit_options())
+        self._eps_cells = np.zeros((self.num_cells, self.nq * 6))  # its output buffer
         self.u = u
         # point p -> dof of the scalar quadrature space (vector spaces use bs 6 / 36)
         self.qdofs = self.Q1.dofmap.list[: self.num_cells].reshape(-1).astype(np.int64)
@@ -133,6 +169,23 @@ class QuadratureState:
         self.sig_pts = np.zeros((self.n, 6))
         self.tan_pts = np.zeros((self.n, 6, 6))
         self.status = np.zeros(self.n, dtype=np.int32)
+        self._tangent_synced = False
+        # the damage points' buffers (gathered when the elastic points are not empty), the
+        # elastic points' constant tangent, in tan_pts and C once
+        dm, el = self.idx_dm, self.idx_el
+        self._dm = {"eps": np.zeros((dm.size, 6)), "state": np.zeros((dm.size, L.NSTATE)),
+                    "props": np.ascontiguousarray(self.props[dm]),
+                    "sig": np.zeros((dm.size, 6)), "tan": np.zeros((dm.size, 6, 6)),
+                    "trial": np.zeros((dm.size, L.NSTATE)),
+                    "status": np.zeros(dm.size, dtype=np.int32)}
+        self._qdofs_dm = self.qdofs[dm]
+        if el.size:
+            tan_el = np.zeros((el.size, 6, 6))
+            elastic_update(np.zeros((el.size, 6)), np.zeros((el.size, L.NSTATE)),
+                           self.props[el], np.zeros((el.size, 6)), tan_el,
+                           np.zeros((el.size, L.NSTATE)), np.zeros(el.size, dtype=np.int32))
+            self.tan_pts[el] = tan_el
+            self.C.x.array.reshape(-1, 36)[self.qdofs[el]] = tan_el.reshape(el.size, 36)
         # integration weight (quadrature weight x |det J|) of each point; 0 on ghost cells
         v = ufl.TestFunction(self.Q1)
         wq = dolfinx.fem.assemble_vector(dolfinx.fem.form(v * self.dx))
@@ -202,46 +255,73 @@ class QuadratureState:
     def update(self) -> int:
         """Trial state from the current ``u``: strain, kernel, stress/tangent functions.
 
-        Returns the number of points whose kernel status is not OK on this rank.
+        The elastic points are updated in place; the damage points (when not all of them)
+        through gathered buffers (the kernel's arrays must be contiguous). The tangent
+        function ``C`` is filled for the consistent (and IMPL-EX) Newton matrix only: with
+        ``tangent = "secant"`` the matrix is the secant form (two Lame coefficients,
+        :meth:`System.jacobian`), and :meth:`sync_tangent` fills ``C`` from the kernel's
+        tangent of this update when it is needed after all. The elastic points' rows of
+        ``C`` are constant and set once. Returns the number of points whose kernel status
+        is not OK on this rank.
         """
         t0 = time.perf_counter()
-        vals = self.strain_expr.eval(self.mesh, self.cells)
-        self.eps[:] = vals.reshape(self.n, 6)
+        self.strain_expr.eval(self.mesh, self.cells, self._eps_cells)
+        self.eps[:] = self._eps_cells.reshape(self.n, 6)
         t1 = time.perf_counter()
         kernel = self._implex_kernel if self.tangent == "implex" else self.kernel
-        if self.idx_dm.size == self.n:
+        dm, el = self.idx_dm, self.idx_el
+        if dm.size == self.n:
             kernel(self.eps, self.state, self.props, self.sig_pts, self.tan_pts, self.trial,
                    self.status)
         else:
-            for idx, kern in ((self.idx_dm, None), (self.idx_el, elastic_update)):
-                if idx.size == 0:
-                    continue
-                kern = kern or kernel
-                sig = np.empty((idx.size, 6))
-                tan = np.empty((idx.size, 6, 6))
-                trial = np.empty((idx.size, L.NSTATE))
-                st = np.zeros(idx.size, dtype=np.int32)
-                kern(self.eps[idx], self.state[idx], self.props[idx], sig, tan, trial, st)
-                self.sig_pts[idx] = sig
-                self.tan_pts[idx] = tan
-                self.trial[idx] = trial
-                self.status[idx] = st
-        if self.tangent == "secant" and self.idx_dm.size:
-            from qfwall.fem.secant import secant_of_trial
-
-            dm = self.idx_dm
-            committed = self.state[dm] if self.secant_bulk == "closure" else None
-            self.tan_pts[dm] = secant_of_trial(self.trial[dm], self.props[dm], committed)
+            if dm.size:
+                b = self._dm
+                gather_rows(self.eps, dm, b["eps"])
+                gather_rows(self.state, dm, b["state"])
+                b["status"][:] = 0
+                kernel(b["eps"], b["state"], b["props"], b["sig"], b["tan"], b["trial"],
+                       b["status"])
+                scatter_rows(b["sig"], dm, self.sig_pts)
+                scatter_rows(b["trial"], dm, self.trial)
+                self.status[dm] = b["status"]
+            if el.size:
+                elastic_update_at(el, self.eps, self.state, self.props, self.sig_pts,
+                                  self.trial, self.status)
+        self._tangent_synced = False
         failed = int(np.count_nonzero(self.status != L.OK))
-        finite = np.isfinite(self.sig_pts).all() and np.isfinite(self.tan_pts).all()
-        if failed == 0 and not finite:
+        if failed == 0 and not np.isfinite(self.sig_pts).all():
             failed = max(1, int(np.count_nonzero(~np.isfinite(self.sig_pts).all(axis=1))))
         self.sig.x.array.reshape(-1, 6)[self.qdofs] = self.sig_pts
-        self.C.x.array.reshape(-1, 36)[self.qdofs] = self.tan_pts.reshape(self.n, 36)
+        if self.tangent != "secant":
+            failed = max(failed, self.sync_tangent())
         t2 = time.perf_counter()
         self.timers["strain"] += t1 - t0
         self.timers["kernel"] += t2 - t1
         return failed
+
+    def sync_tangent(self) -> int:
+        """Fill the tangent function ``C`` (and ``tan_pts``) with the kernel's tangent of the
+        last :meth:`update` (once per update); returns the number of its damage points
+        with a non-finite tangent whose status was OK (0 if already done)."""
+        if self._tangent_synced:
+            return 0
+        self._tangent_synced = True
+        dm = self.idx_dm
+        C36 = self.C.x.array.reshape(-1, 36)
+        if dm.size == self.n:
+            tan = self.tan_pts.reshape(self.n, 36)
+            C36[self.qdofs] = tan
+        elif dm.size:
+            tan = self._dm["tan"].reshape(dm.size, 36)
+            scatter_rows(tan, dm, self.tan_pts.reshape(self.n, 36))
+            scatter_rows(tan, self._qdofs_dm, C36)
+        else:
+            return 0
+        if np.isfinite(tan).all():
+            return 0
+        bad = ~np.isfinite(tan).all(axis=1)
+        st = self.status if dm.size == self.n else self._dm["status"]
+        return int(np.count_nonzero(bad & (st == L.OK)))
 
     def commit(self) -> None:
         if self._lam_trial is not None:  # an IMPL-EX step: keep what extrapolates the next

@@ -24,6 +24,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from qfwall.fem.coupling import BlockLayout, Coupling
+from qfwall.fem.jit import jit_options
 from qfwall.fem.state import QuadratureState, mandel_strain
 
 
@@ -43,6 +44,10 @@ class Dirichlet:
     fixed: np.ndarray  # value per dof held constant
 
 
+#: cell tags of the matrix forms' measure (System._matrix_measures)
+DAMAGE_CELLS, ELASTIC_CELLS = 1, 2
+
+
 class System:
     """Forms, matrix, vectors and the dof bookkeeping of the coupled problem."""
 
@@ -57,15 +62,25 @@ class System:
         du = ufl.TrialFunction(self.V)
         Cm = ufl.as_matrix([[qstate.C[6 * i + j] for j in range(6)] for i in range(6)])
         F = ufl.inner(qstate.sig, mandel_strain(v)) * qstate.dx
-        J = ufl.inner(ufl.dot(Cm, mandel_strain(du)), mandel_strain(v)) * qstate.dx
+        # The elastic regions' (e.g. the wall's beams) part of the Newton matrix is constant:
+        # the matrix forms cover the damage cells only, and the elastic cells' matrix is
+        # assembled once (the first jacobian) and added (MatAXPY, same pattern). Why by hand:
+        # dolfinx re-runs every cell's kernel at each assembly.
+        dx_m, dx_el = self._matrix_measures(qstate)
+        J = ufl.inner(ufl.dot(Cm, mandel_strain(du)), mandel_strain(v)) * dx_m
         # secant matrix (1 - D + theta D) C: isotropic, two scalar quadrature coefficients
         # instead of the 36 of C (the generated kernel is ~10x cheaper; same matrix)
         self._lam_q = dolfinx.fem.Function(qstate.Q1, name="lam_secant_q")
         self._mu_q = dolfinx.fem.Function(qstate.Q1, name="mu_secant_q")
         e_du, e_v = mandel_strain(du), mandel_strain(v)
         tr_du, tr_v = e_du[0] + e_du[1] + e_du[2], e_v[0] + e_v[1] + e_v[2]
-        J_sec = (self._lam_q * tr_du * tr_v
-                 + 2.0 * self._mu_q * ufl.inner(e_du, e_v)) * qstate.dx
+        sec_integrand = self._lam_q * tr_du * tr_v + 2.0 * self._mu_q * ufl.inner(e_du, e_v)
+        J_sec = sec_integrand * dx_m
+        jo = jit_options()  # the hot forms: -O3 and vectorised sums (qfwall.fem.jit)
+        J_el = None if dx_el is None else dolfinx.fem.form(
+            ufl.inner(ufl.dot(Cm, mandel_strain(du)), mandel_strain(v)) * dx_el, jit_options=jo)
+        # the secant form on all cells, for the sparsity pattern (unsplit: J_sec itself)
+        J_all = dolfinx.fem.form(sec_integrand * qstate.dx, jit_options=jo)
         self.fields: list[dolfinx.fem.Function] = [u]
         self.coupling_fields: list[list[int]] = []
         for c in self.couplings:
@@ -79,8 +94,9 @@ class System:
         self.block = len(self.fields) > 1
         self.a_secant = None
         if self.block:
-            Ls, diag = [dolfinx.fem.form(F)], [dolfinx.fem.form(J)]
-            diag_sec = [dolfinx.fem.form(J_sec)]
+            Ls = [dolfinx.fem.form(F, jit_options=jo)]
+            diag = [dolfinx.fem.form(J, jit_options=jo)]
+            diag_sec = [dolfinx.fem.form(J_sec, jit_options=jo)]
             for W in self.spaces[1:]:
                 s, t = ufl.TestFunction(W), ufl.TrialFunction(W)
                 dxw = ufl.Measure("dx", domain=W.mesh)
@@ -93,14 +109,25 @@ class System:
             self.a_secant = [[diag_sec[i] if i == j else None for j in range(n)]
                              for i in range(n)]
             self.L = Ls
-            self.A = fpetsc.create_matrix_block(self.a)
+            self._no_consts = [[np.zeros(0, PETSc.ScalarType) for _ in row] for row in self.a]
+            self._no_coeffs = [[{} for _ in row] for row in self.a]
+            # the pattern of all cells (the matrix forms may cover the damage cells only)
+            self.A = fpetsc.create_matrix_block(
+                [[J_all if i == j == 0 else self.a[i][j] for j in range(n)] for i in range(n)])
+            self._a_el = None if J_el is None else \
+                [[J_el if i == j == 0 else self.a[i][j] for j in range(n)] for i in range(n)]
             self.b = fpetsc.create_vector_block(self.L)
         else:
-            self.a = dolfinx.fem.form(J)
-            self.a_secant = dolfinx.fem.form(J_sec)
-            self.L = dolfinx.fem.form(F)
-            self.A = fpetsc.create_matrix(self.a)
+            self.a = dolfinx.fem.form(J, jit_options=jo)
+            self.a_secant = dolfinx.fem.form(J_sec, jit_options=jo)
+            self.L = dolfinx.fem.form(F, jit_options=jo)
+            self.A = fpetsc.create_matrix(J_all)
+            self._a_el = J_el
             self.b = fpetsc.create_vector(self.L)
+        self.A_el: PETSc.Mat | None = None  # the elastic cells' matrix (first jacobian)
+        self._a_all = None if J_el is None else (
+            [[J_all if i == j == 0 else self.a[i][j] for j in range(len(self.fields))]
+             for i in range(len(self.fields))] if self.block else J_all)
         self.A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
         self.layout = BlockLayout(self.spaces, self.A)
         self.n_owned = [self.layout.num_owned(k) for k in range(len(self.fields))]
@@ -181,7 +208,10 @@ class System:
         with b.localForm() as bl:
             bl.set(0.0)
         if self.block:
-            fpetsc.assemble_vector_block(b, self.L, self.a, bcs=[])
+            # no lifting (bcs=[]): empty coefficients and constants for the bilinear forms,
+            # which dolfinx would otherwise pack (the 36 tangent components of every point)
+            fpetsc.assemble_vector_block(b, self.L, self.a, bcs=[], constants_a=self._no_consts,
+                                         coeffs_a=self._no_coeffs)
         else:
             fpetsc.assemble_vector(b, self.L)
             b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
@@ -202,11 +232,15 @@ class System:
         nonzero pattern: the factorisation's symbolic phase is reused)."""
         t0 = time.perf_counter()
         A = self.A
+        if self._a_el is not None and self.A_el is None:
+            self._assemble_elastic(A)
         A.zeroEntries()
         a = self.a
         if self.q.tangent == "secant":
             self._fill_secant()
             a = self.a_secant
+        elif self.q.tangent == "consistent":
+            self.q.sync_tangent()  # C of the trial state (an update with secant skips it)
         elif self.q.tangent == "implex":  # isotropic too: the Lame coefficients of sig~
             q = self.q
             self._lam_q.x.array[q.qdofs] = q.lame_pts[:, 0]
@@ -225,8 +259,55 @@ class System:
             c.tangent = "secant" if self.q.tangent == "implex" else self.q.tangent
             c.assemble([self.fields[k] for k in c.field_indices], self.layout, A, None)
         A.assemble()
+        if self.A_el is not None:
+            if A.getInfo()["nz_used"] != self._nz_all:
+                raise RuntimeError("the Newton matrix' pattern changed after the elastic "
+                                   "cells' matrix was assembled")
+            A.axpy(1.0, self.A_el, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
         self.timers["assembly"] += time.perf_counter() - t0
         return A
+
+    def _matrix_measures(self, q: QuadratureState) -> tuple:
+        """``(dx of the matrix forms, dx of the elastic cells or None)``: the damage and
+        elastic cells apart when both exist on some rank (a cell's points share their
+        material), else the whole domain and None."""
+        el_cell = q.elastic.reshape(q.num_cells, q.nq).any(axis=1)
+        if (el_cell != q.elastic.reshape(q.num_cells, q.nq).all(axis=1)).any():
+            raise ValueError("a cell with elastic and damage quadrature points")
+        n_el = self.comm.allreduce(int(el_cell.sum()), op=MPI.SUM)
+        n_all = self.comm.allreduce(int(el_cell.size), op=MPI.SUM)
+        if n_el in (0, n_all):
+            return q.dx, None
+        msh = self.V.mesh
+        cells = np.arange(q.num_cells, dtype=np.int32)  # owned and ghost: dolfinx keeps
+        values = np.where(el_cell, ELASTIC_CELLS, DAMAGE_CELLS).astype(np.int32)  # the owned
+        tags = dolfinx.mesh.meshtags(msh, msh.topology.dim, cells, values)
+        dxt = ufl.Measure("dx", domain=msh, subdomain_data=tags, metadata=q.dx.metadata())
+        return dxt(DAMAGE_CELLS), dxt(ELASTIC_CELLS)
+
+    def _assemble_elastic(self, A: PETSc.Mat) -> None:
+        """First jacobian of a split system: ``A``'s pattern from all cells (a PETSc matrix
+        keeps the entries once inserted) and the couplings (they extend it at their first
+        assembly), then the elastic cells' matrix ``A_el`` in a copy of that pattern."""
+        A.zeroEntries()
+        if self.block:
+            fpetsc.assemble_matrix_block(A, self._a_all, bcs=[])
+        else:
+            fpetsc.assemble_matrix(A, self._a_all)
+        for c in self.couplings:
+            c.tangent = "secant"
+            c.assemble([self.fields[k] for k in c.field_indices], self.layout, A, None)
+        A.assemble()
+        self._nz_all = A.getInfo()["nz_used"]
+        A_el = A.duplicate(copy=False)
+        A_el.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+        A_el.zeroEntries()
+        if self.block:
+            fpetsc.assemble_matrix_block(A_el, self._a_el, bcs=[])
+        else:
+            fpetsc.assemble_matrix(A_el, self._a_el)
+        A_el.assemble()
+        self.A_el = A_el
 
     def _fill_secant(self) -> None:
         """Secant Lame coefficients of the trial state into the secant form's functions."""
