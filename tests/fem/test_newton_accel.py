@@ -169,6 +169,49 @@ def test_secant_form_equals_the_36_component_form():
     assert A1.norm() <= 1e-13 * A2.norm()
 
 
+def test_update_with_elastic_points_equals_the_kernels_on_gathered_points():
+    """QuadratureState.update (damage points through gathered buffers, elastic points in
+    place, C filled lazily) gives the stress, trial state, status and tangent function of
+    the two kernels called on copies of each group's points; with the secant matrix the
+    tangent function is filled only when asked (sync_tangent), with the same values."""
+    from qfwall.fem.state import elastic_update
+    from qfwall.material import layout as L
+
+    case = bar_case(FAST + ["loading.history=[0.0, 0.1]", "solver.tangent=auto"],
+                    extra={"mesh": {"regions": {"cap": {"box": [0.0, 0.0, 0.0, 0.02, 0.04,
+                                                                0.04]}}},
+                           "materials": {"cap": {"regions": ["cap"], "elastic": True,
+                                                 "E": 40e9, "nu": 0.25}}})
+    d = build_driver(case, None)
+    d.run()
+    q = d.p.system.q
+    u = d.p.system.fields[0]
+    u.x.array[:] *= 1.05  # a trial state beyond the last commit: damage grows
+    ref = {}
+    for tangent in ("consistent", "secant"):
+        q.tangent = tangent
+        assert q.update() == 0
+        sig, tan = np.zeros((q.n, 6)), np.zeros((q.n, 6, 6))
+        trial, st = np.zeros((q.n, L.NSTATE)), np.ones(q.n, np.int32)
+        for idx, kern in ((q.idx_dm, q.kernel), (q.idx_el, elastic_update)):
+            a, b = np.zeros((idx.size, 6)), np.zeros((idx.size, 6, 6))
+            c, e = np.zeros((idx.size, L.NSTATE)), np.zeros(idx.size, np.int32)
+            kern(q.eps[idx].copy(), q.state[idx].copy(), q.props[idx].copy(), a, b, c, e)
+            sig[idx], tan[idx], trial[idx], st[idx] = a, b, c, e
+        assert q.idx_dm.size and q.idx_el.size
+        assert (trial[q.idx_dm, L.D] > q.state[q.idx_dm, L.D]).any()
+        np.testing.assert_array_equal(q.sig_pts, sig)
+        np.testing.assert_array_equal(q.trial, trial)
+        np.testing.assert_array_equal(q.status, st)
+        np.testing.assert_array_equal(q.sig.x.array.reshape(-1, 6)[q.qdofs], sig)
+        q.sync_tangent()
+        np.testing.assert_array_equal(q.C.x.array.reshape(-1, 36)[q.qdofs],
+                                      tan.reshape(q.n, 36))
+        ref[tangent] = sig
+    np.testing.assert_array_equal(ref["consistent"], ref["secant"])
+    q.tangent = "consistent"
+
+
 def test_split_matrix_equals_the_one_of_all_cells():
     """The Newton matrix of a system with elastic cells (their constant part assembled once
     and added) equals the one-form assembly over all cells, consistent and secant, and
