@@ -174,7 +174,8 @@ def test_monotonic_same_curve_on_two_ranks(tmp_path):
     """The first steps of the monotonic case (random eps0 keyed by global cell index)."""
     sets = ["loading.history=[0.0, 0.5]", "loading.increment=1.5e-5",
             "loading.max_increment=1.5e-5", "loading.max_steps=4", "output.fields=false",
-            "solver.rtol=1e-6"]  # (the case's 5e-3 would compare Newton's tolerance)
+            "solver.rtol=1e-6",  # (the case's 5e-3 would compare Newton's tolerance)
+            "solver.floor_factor=0"]  # (nor a floor iterate that rounding may pick apart)
     curves = {}
     for n in (1, 2):
         out = tmp_path / f"r{n}"
@@ -200,7 +201,7 @@ def test_restart_on_another_partition(tmp_path):
 
     sets = ["loading.history=[0.0, 0.3]", "loading.load_increment=0.05",
             "loading.max_load_increment=0.05", "output.fields=false",
-            "output.checkpoint_every=2", "solver.rtol=1e-6"]
+            "output.checkpoint_every=2", "solver.rtol=1e-6", "solver.floor_factor=0"]
 
     def mpi(n, out, more):
         r = subprocess.run(["mpirun", "-n", str(n), sys.executable, wall_run.__file__,
