@@ -10,6 +10,7 @@ Modules (data flows top to bottom):
 - :mod:`~qfwall.fem.state` quadrature state, strain interpolation, kernel calls, commit/revert;
 - :mod:`~qfwall.fem.coupling` the protocol for extra fields and contributions (rebar, springs);
 - :mod:`~qfwall.fem.system` residual/tangent assembly (plain or block), Dirichlet elimination;
+  :mod:`~qfwall.fem.jit` the compiler flags of those forms;
 - :mod:`~qfwall.fem.linsolve` MUMPS / GMRES+GAMG / hypre;
 - :mod:`~qfwall.fem.newton` Newton with load or indirect (arc-length type) control;
 - :mod:`~qfwall.fem.driver` histories, adaptive increments, step cutting, outputs, restart;
