@@ -138,9 +138,9 @@ def test_anderson_displacement_control_through_the_peak():
         assert d.newton.solver.counts["setups"] < 0.5 * _iterations(d)
 
 
-def test_secant_form_equals_the_36_component_form():
-    """The scalar-coefficient secant form (two Lame fields) assembles the same matrix as the
-    general form with the secant C of every point (damaged state, elastic region too)."""
+def _capped_bar_run():
+    """bar_tension with an elastic cap region, damaged (auto tangent) to 0.1: a system with
+    both damage and elastic cells."""
     case = bar_case(FAST + ["loading.history=[0.0, 0.1]", "solver.tangent=auto"],
                     extra={"mesh": {"regions": {"cap": {"box": [0.0, 0.0, 0.0, 0.02, 0.04,
                                                                 0.04]}}},
@@ -148,19 +148,30 @@ def test_secant_form_equals_the_36_component_form():
                                                  "E": 40e9, "nu": 0.25}}})
     d = build_driver(case, None)
     d.run()
+    return d
+
+
+def _feed_secant_C(q) -> None:
+    """The secant C of the trial state into the damage points' rows of the tangent function
+    (the elastic rows keep their constant elastic tangent)."""
+    from qfwall.fem.secant import secant_of_trial
+
+    dm = q.idx_dm
+    C_sec = secant_of_trial(q.trial[dm], q.props[dm], q.state[dm])
+    q.C.x.array.reshape(-1, 36)[q.qdofs[dm]] = C_sec.reshape(dm.size, 36)
+
+
+def test_secant_form_equals_the_36_component_form():
+    """The scalar-coefficient secant form (two Lame fields) assembles the same matrix as the
+    general form with the secant C of every point (damaged state, elastic region too)."""
+    d = _capped_bar_run()
     s = d.p.system
     assert s.q.state[:, 0].max() > 0.5 and s.q.idx_el.size > 0
     q = s.q
     q.tangent = "secant"
     q.update()
     A1 = s.jacobian().copy()
-    # the general form, fed with the secant C of the damage points (the elastic points'
-    # rows of C are their constant elastic tangent)
-    from qfwall.fem.secant import secant_of_trial
-
-    dm = q.idx_dm
-    C_sec = secant_of_trial(q.trial[dm], q.props[dm], q.state[dm])
-    q.C.x.array.reshape(-1, 36)[q.qdofs[dm]] = C_sec.reshape(dm.size, 36)
+    _feed_secant_C(q)  # the general form, fed with the secant C
     a_sec, s.a_secant = s.a_secant, s.a
     A2 = s.jacobian().copy()
     s.a_secant = a_sec
@@ -177,13 +188,7 @@ def test_update_with_elastic_points_equals_the_kernels_on_gathered_points():
     from qfwall.fem.state import elastic_update
     from qfwall.material import layout as L
 
-    case = bar_case(FAST + ["loading.history=[0.0, 0.1]", "solver.tangent=auto"],
-                    extra={"mesh": {"regions": {"cap": {"box": [0.0, 0.0, 0.0, 0.02, 0.04,
-                                                                0.04]}}},
-                           "materials": {"cap": {"regions": ["cap"], "elastic": True,
-                                                 "E": 40e9, "nu": 0.25}}})
-    d = build_driver(case, None)
-    d.run()
+    d = _capped_bar_run()
     q = d.p.system.q
     u = d.p.system.fields[0]
     u.x.array[:] *= 1.05  # a trial state beyond the last commit: damage grows
@@ -223,29 +228,19 @@ def test_split_matrix_equals_the_one_of_all_cells():
 
     from qfwall.fem.state import mandel_strain
 
-    case = bar_case(FAST + ["loading.history=[0.0, 0.1]", "solver.tangent=auto"],
-                    extra={"mesh": {"regions": {"cap": {"box": [0.0, 0.0, 0.0, 0.02, 0.04,
-                                                                0.04]}}},
-                           "materials": {"cap": {"regions": ["cap"], "elastic": True,
-                                                 "E": 40e9, "nu": 0.25}}})
-    d = build_driver(case, None)
-    d.run()
+    d = _capped_bar_run()
     s = d.p.system
     q = s.q
     assert s.A_el is not None and q.state[:, 0].max() > 0.5
     du, v = ufl.TrialFunction(s.V), ufl.TestFunction(s.V)
     Cm = ufl.as_matrix([[q.C[6 * i + j] for j in range(6)] for i in range(6)])
     a_all = dolfinx.fem.form(ufl.inner(ufl.dot(Cm, mandel_strain(du)), mandel_strain(v)) * q.dx)
-    from qfwall.fem.secant import secant_of_trial
-
     for tangent in ("consistent", "secant", "consistent"):
         q.tangent = tangent
         q.update()
         A1 = s.jacobian().copy()
-        if tangent == "secant":  # C of the secant matrix on the damage points
-            dm = q.idx_dm
-            C_sec = secant_of_trial(q.trial[dm], q.props[dm], q.state[dm])
-            q.C.x.array.reshape(-1, 36)[q.qdofs[dm]] = C_sec.reshape(dm.size, 36)
+        if tangent == "secant":
+            _feed_secant_C(q)
         A2 = fpetsc.assemble_matrix(a_all)
         A2.assemble()
         A1.axpy(-1.0, A2, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)

@@ -165,7 +165,7 @@ class QuadratureState:
         self._kernel = kernel
         self.state = np.zeros((self.n, L.NSTATE))
         self.trial = self.state.copy()
-        self.eps = np.zeros((self.n, 6))
+        self.eps = self._eps_cells.reshape(self.n, 6)  # a view: the strain lands in place
         self.sig_pts = np.zeros((self.n, 6))
         self.tan_pts = np.zeros((self.n, 6, 6))
         self.status = np.zeros(self.n, dtype=np.int32)
@@ -265,8 +265,7 @@ class QuadratureState:
         is not OK on this rank.
         """
         t0 = time.perf_counter()
-        self.strain_expr.eval(self.mesh, self.cells, self._eps_cells)
-        self.eps[:] = self._eps_cells.reshape(self.n, 6)
+        self.strain_expr.eval(self.mesh, self.cells, self._eps_cells)  # into self.eps
         t1 = time.perf_counter()
         kernel = self._implex_kernel if self.tangent == "implex" else self.kernel
         dm, el = self.idx_dm, self.idx_el

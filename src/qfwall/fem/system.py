@@ -79,8 +79,9 @@ class System:
         jo = jit_options()  # the hot forms: -O3 and vectorised sums (qfwall.fem.jit)
         J_el = None if dx_el is None else dolfinx.fem.form(
             ufl.inner(ufl.dot(Cm, mandel_strain(du)), mandel_strain(v)) * dx_el, jit_options=jo)
-        # the secant form on all cells, for the sparsity pattern (unsplit: J_sec itself)
-        J_all = dolfinx.fem.form(sec_integrand * qstate.dx, jit_options=jo)
+        # split: the secant form on all cells gives the matrix its sparsity pattern
+        J_all = None if dx_el is None else dolfinx.fem.form(sec_integrand * qstate.dx,
+                                                             jit_options=jo)
         self.fields: list[dolfinx.fem.Function] = [u]
         self.coupling_fields: list[list[int]] = []
         for c in self.couplings:
@@ -111,23 +112,19 @@ class System:
             self.L = Ls
             self._no_consts = [[np.zeros(0, PETSc.ScalarType) for _ in row] for row in self.a]
             self._no_coeffs = [[{} for _ in row] for row in self.a]
-            # the pattern of all cells (the matrix forms may cover the damage cells only)
-            self.A = fpetsc.create_matrix_block(
-                [[J_all if i == j == 0 else self.a[i][j] for j in range(n)] for i in range(n)])
-            self._a_el = None if J_el is None else \
-                [[J_el if i == j == 0 else self.a[i][j] for j in range(n)] for i in range(n)]
             self.b = fpetsc.create_vector_block(self.L)
         else:
             self.a = dolfinx.fem.form(J, jit_options=jo)
             self.a_secant = dolfinx.fem.form(J_sec, jit_options=jo)
             self.L = dolfinx.fem.form(F, jit_options=jo)
-            self.A = fpetsc.create_matrix(J_all)
-            self._a_el = J_el
             self.b = fpetsc.create_vector(self.L)
-        self.A_el: PETSc.Mat | None = None  # the elastic cells' matrix (first jacobian)
-        self._a_all = None if J_el is None else (
-            [[J_all if i == j == 0 else self.a[i][j] for j in range(len(self.fields))]
-             for i in range(len(self.fields))] if self.block else J_all)
+        # split: the pattern of all cells (the matrix forms cover the damage cells only), the
+        # elastic cells' forms; A_el is assembled at the first jacobian
+        self._a_all = None if J_all is None else self._with_u_block(J_all)
+        self._a_el = None if J_el is None else self._with_u_block(J_el)
+        pattern = self.a if self._a_all is None else self._a_all
+        self.A = (fpetsc.create_matrix_block if self.block else fpetsc.create_matrix)(pattern)
+        self.A_el: PETSc.Mat | None = None
         self.A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
         self.layout = BlockLayout(self.spaces, self.A)
         self.n_owned = [self.layout.num_owned(k) for k in range(len(self.fields))]
@@ -246,18 +243,13 @@ class System:
             self._lam_q.x.array[q.qdofs] = q.lame_pts[:, 0]
             self._mu_q.x.array[q.qdofs] = q.lame_pts[:, 1]
             a = self.a_secant
-        if self.block:
-            fpetsc.assemble_matrix_block(A, a, bcs=[])
-        else:
-            fpetsc.assemble_matrix(A, a)
-        for c in self.couplings:
-            # couplings may use a secant matrix of their own; with IMPL-EX too: the concrete
-            # part is exact and constant within the step, the steel's initial stiffness
-            # (rebar.secant_steel) keeps the matrix constant as well, a robust fixed point
-            # where a yielding bar crosses a crack (its elastoplastic tangent flip-flopped:
-            # h = 0.10 m wall at 2.0 MN, 25 iterations without convergence)
-            c.tangent = "secant" if self.q.tangent == "implex" else self.q.tangent
-            c.assemble([self.fields[k] for k in c.field_indices], self.layout, A, None)
+        self._assemble_matrix(A, a)
+        # couplings may use a secant matrix of their own; with IMPL-EX too: the concrete
+        # part is exact and constant within the step, the steel's initial stiffness
+        # (rebar.secant_steel) keeps the matrix constant as well, a robust fixed point
+        # where a yielding bar crosses a crack (its elastoplastic tangent flip-flopped:
+        # h = 0.10 m wall at 2.0 MN, 25 iterations without convergence)
+        self._assemble_couplings(A, "secant" if self.q.tangent == "implex" else self.q.tangent)
         A.assemble()
         if self.A_el is not None:
             if A.getInfo()["nz_used"] != self._nz_all:
@@ -290,24 +282,36 @@ class System:
         keeps the entries once inserted) and the couplings (they extend it at their first
         assembly), then the elastic cells' matrix ``A_el`` in a copy of that pattern."""
         A.zeroEntries()
-        if self.block:
-            fpetsc.assemble_matrix_block(A, self._a_all, bcs=[])
-        else:
-            fpetsc.assemble_matrix(A, self._a_all)
-        for c in self.couplings:
-            c.tangent = "secant"
-            c.assemble([self.fields[k] for k in c.field_indices], self.layout, A, None)
+        self._assemble_matrix(A, self._a_all)
+        self._assemble_couplings(A, "secant")
         A.assemble()
         self._nz_all = A.getInfo()["nz_used"]
         A_el = A.duplicate(copy=False)
         A_el.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
         A_el.zeroEntries()
-        if self.block:
-            fpetsc.assemble_matrix_block(A_el, self._a_el, bcs=[])
-        else:
-            fpetsc.assemble_matrix(A_el, self._a_el)
+        self._assemble_matrix(A_el, self._a_el)
         A_el.assemble()
         self.A_el = A_el
+
+    def _with_u_block(self, form):
+        """``self.a`` with its displacement block replaced by ``form`` (plain: ``form``)."""
+        if not self.block:
+            return form
+        n = len(self.fields)
+        return [[form if i == j == 0 else self.a[i][j] for j in range(n)] for i in range(n)]
+
+    def _assemble_matrix(self, A: PETSc.Mat, a) -> None:
+        """Add the forms ``a`` (block list or one form) into ``A`` (not finalised)."""
+        if self.block:
+            fpetsc.assemble_matrix_block(A, a, bcs=[])
+        else:
+            fpetsc.assemble_matrix(A, a)
+
+    def _assemble_couplings(self, A: PETSc.Mat, tangent: str) -> None:
+        """Add every coupling's matrix blocks with ``tangent`` into ``A``."""
+        for c in self.couplings:
+            c.tangent = tangent
+            c.assemble([self.fields[k] for k in c.field_indices], self.layout, A, None)
 
     def _fill_secant(self) -> None:
         """Secant Lame coefficients of the trial state into the secant form's functions."""
