@@ -407,6 +407,8 @@ _LINSOLVE = re.compile(r"linear solver \(this rank\): (\d+) factorisations \(([0
                        r"(\d+) back-substitutions \(([0-9.]+) s\)")
 _FLOOR = re.compile(r"attempts accepted at the residual floor: (\d+)")
 _MEMORY = re.compile(r"attempts started with the secant matrix \(solver.secant_memory\): (\d+)")
+_CARRIED = re.compile(r"attempts on carried factors \(solver.carry_iterations\): (\d+), "
+                      r"converged (\d+), iterations of the others (\d+)")
 
 
 def cost_lines(folder: Path, c: dict[str, np.ndarray]) -> list[str]:
@@ -452,6 +454,11 @@ def cost_lines(folder: Path, c: dict[str, np.ndarray]) -> list[str]:
         found = pattern.findall(text)
         if found:  # (only logged with the option on)
             lines.append(f"{label}: {sum(int(x) for x in found)}")
+    carried = _CARRIED.findall(text)
+    if carried:
+        tries, conv, wasted = (sum(int(x[i]) for x in carried) for i in range(3))
+        lines.append(f"steps tried on carried factors (solver.carry_iterations): {tries}, "
+                     f"converged {conv}; the others' iterations {wasted}")
     return lines
 
 

@@ -283,6 +283,15 @@ SCHEMA = {
                              "start up to N following attempts with the secant matrix directly "
                              "(no LU factorisations of the consistent tangent); 0 = off", int,
                              check=non_negative),
+        "carry_iterations": Key(0, "try each step first with up to N iterations on the "
+                                "factors of the previous step's last Newton matrix "
+                                "(back-substitutions only, modified Newton); given up, the step "
+                                "then starting over as usual, as soon as an iteration lowers the "
+                                "residual by less than carry_rate; 0 = off", int,
+                                check=non_negative),
+        "carry_rate": Key(0.5, "carry_iterations: smallest residual reduction per iteration "
+                          "(r_k <= rate r_(k-1)) for the carried factors to be kept in the "
+                          "step", float, check=in_range(0.0, 1.0, lo_open=True)),
         "divergence": Key(1e8, "give a step up (cut) once the residual exceeds this many times "
                           "its first value in the step", float, check=positive),
         "backtrack": Key(0.0, "halve an increment that made the residual grow more than this "
@@ -435,6 +444,7 @@ def build_driver(case: dict, out: Path | None, comm=None, restart: bool = False,
         stall_window=sc["stall_window"], divergence=sc["divergence"],
         patience=sc["patience"], floor_factor=sc["floor_factor"],
         floor_window=sc["floor_window"], secant_memory=sc["secant_memory"],
+        carry_iterations=sc["carry_iterations"], carry_rate=sc["carry_rate"],
         implex_rho_max=sc["implex_rho_max"], backtrack=sc["backtrack"],
         backtrack_steps=sc["backtrack_steps"],
         anderson_restart=sc["anderson_restart"],

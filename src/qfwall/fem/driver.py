@@ -228,7 +228,8 @@ class Driver(LoadTargets):
                 "step": self._step_no, "control": "load" if control is None else "monitor",
                 "target": lam if control is None else control.target,
                 "newton_converged": res.converged, "reason": res.reason, "lam": res.lam,
-                "secant_from": self.newton.switched_at, "residuals": res.residuals}) + "\n")
+                "secant_from": self.newton.switched_at, "residuals": res.residuals,
+                "carried": self.newton.carried_residuals}) + "\n")
             self._res_file.flush()
         return res
 
@@ -468,6 +469,11 @@ class Driver(LoadTargets):
                          "definite) and were redone by MUMPS LDL^T")
             if self.newton.opt.floor_factor:
                 self.log(f"attempts accepted at the residual floor: {self.newton.floor_accepts}")
+            if self.newton.opt.carry_iterations:
+                cr = self.newton.carried
+                self.log(f"attempts on carried factors (solver.carry_iterations): "
+                         f"{cr['tries']}, converged {cr['converged']}, iterations of the "
+                         f"others {cr['wasted_iterations']}")
             if self.newton.opt.secant_memory:
                 self.log(f"attempts started with the secant matrix (solver.secant_memory): "
                          f"{self.newton.secant_first}")

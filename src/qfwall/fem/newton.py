@@ -108,6 +108,13 @@ class NewtonOptions:
     #: IMPL-EX: largest ratio of the step's to the last step's load increment used in the
     #: extrapolation ``D~ = D_n + rho (D_n - D_{n-1})`` (0: the last committed values)
     implex_rho_max: float = 0.0
+    #: carried factors (0 = off): each step first tries up to this many iterations with
+    #: back-substitutions on the factors of the previous step's last Newton matrix (modified
+    #: Newton, no assembly of a matrix); it is given up, and the step starts over as usual
+    #: from where it began, as soon as an iteration lowers the residual by less than
+    #: ``carry_rate``
+    carry_iterations: int = 0
+    carry_rate: float = 0.5
 
 
 @dataclass
@@ -174,6 +181,11 @@ class Newton:
         self._memory = 0
         self.secant_first = 0
         self._wasted = False
+        #: carry_iterations: attempts tried on the carried factors, those that converged,
+        #: and the iterations of those that did not (not counted in any StepResult)
+        self.carried = {"tries": 0, "converged": 0, "wasted_iterations": 0}
+        #: residual norms of the last step's carried attempt ([] when none was tried)
+        self.carried_residuals: list[float] = []
 
     def _update_state(self) -> int:
         failed = self.sys.q.update()
@@ -189,6 +201,11 @@ class Newton:
         start, exactly what a secant-only attempt does). After such an attempt the next
         ones, at most N, skip it; the attempt after them tries auto again."""
         opt = self.opt
+        self.carried_residuals = []
+        if opt.carry_iterations and opt.tangent != "implex" and self.solver.factored:
+            res, lam = self._carried(lam, control)
+            if res is not None:
+                return res
         first = opt.tangent == "auto" and opt.secant_memory > 0 and self._memory > 0
         self._wasted = False
         res = self._step(lam, control, first)
@@ -386,15 +403,9 @@ class Newton:
                 return StepResult(False, it, lam, res, "linear solver failed")
             solves += 1
             du = s.du[0]
-            dlam = 0.0
-            if control is not None:
-                c_u = control.value(self.comm, self._u_sys(), lam)
-                c1 = control.dot(self.comm, s.du[0].array_r)
-                c2 = control.dot(self.comm, s.du[1].array_r) + control.lam_weight
-                if c2 == 0.0:
-                    return StepResult(False, it, lam, res, "control quantity insensitive to load")
-                dlam = (control.target - c_u - c1) / c2
-                du.axpy(dlam, s.du[1])
+            dlam = 0.0 if control is None else self._control_dlam(lam, control)
+            if dlam is None:
+                return StepResult(False, it, lam, res, "control quantity insensitive to load")
             if accel is not None and (secant or implex) and not opt.line_search:
                 t0 = time.perf_counter()
                 step = accel(np.append(self._u_sys(), lam), np.append(du.array_r, dlam))
@@ -410,6 +421,85 @@ class Newton:
                     last_inc = (du.copy(), dlam)
         s.q.tangent = "consistent"
         return floor_end(StepResult(False, it, lam, res, "maximum Newton iterations"))
+
+    def _carried(self, lam: float,
+                 control: Control | None) -> tuple[StepResult | None, float]:
+        """A step on the factors of the last Newton matrix, kept from the previous step
+        (``carry_iterations``): ``x_{k+1} = x_k - A_old^-1 R(x_k)`` (modified Newton; the
+        solver's last operator and factors, with the Dirichlet rows already eliminated).
+
+        Unloading and reloading steps of the wall's cycles converge in 1-3 iterations, each
+        of which otherwise assembles and factorises a matrix (0.3 s of a 0.4-s iteration at
+        h = 0.10 m on 2 ranks); a back-substitution costs 1/15 of that. The converged result
+        is an equilibrium to the same tolerance. ``(result, lam)``; result None when an
+        iteration lowers the residual by less than ``carry_rate`` (or the kernel fails, or a
+        Dirichlet value moves, which would need a lifting): the fields are then at the
+        attempt's iterate of lowest residual, at load factor ``lam``, from which the step
+        goes on as usual (at its start when no iterate was better)."""
+        s, opt = self.sys, self.opt
+        free = s.free_mask()
+        f_norm_fixed = s.norm(s.f_fixed.array_r)
+        best = (np.inf, [f.x.array.copy() for f in s.fields], lam)
+        self.carried["tries"] += 1
+        res: list[float] = []
+        self.carried_residuals = res  # (diagnostics: output.residuals)
+        s.q.tangent = "secant"  # no consistent tangent at the points: no matrix is assembled
+        for it in range(opt.carry_iterations + 1):
+            if self._update_state():
+                break
+            R = s.residual(lam)
+            r = R.array_r
+            rnorm = s.norm(r[free])
+            if not np.isfinite(rnorm) or (res and rnorm > opt.carry_rate * res[-1]):
+                res.append(rnorm)
+                break
+            res.append(rnorm)
+            if it > 0:  # (the step's start is already in best)
+                best = (rnorm, [f.x.array.copy() for f in s.fields], lam)
+            scale = max(s.norm(r[~free]),
+                        abs(lam) * s.norm(s.load_direction(lam).array_r) + f_norm_fixed)
+            if it > 0 and rnorm <= max(opt.rtol * scale, opt.atol):
+                self.carried["converged"] += 1
+                self.last_residual = r.copy()
+                self.history.append(res)
+                self.switched_at = None
+                return StepResult(True, it, lam, res), lam
+            if it == opt.carry_iterations:
+                break
+            minus_r = R.copy()
+            minus_r.scale(-1.0)
+            rhs = [(minus_r, s.bc_increment(lam).copy())]
+            if control is not None:
+                rhs.append((s.load_direction(lam).copy(),
+                            s.bc_increment(0.0, dlam_ref=True).copy()))
+            if any(s.norm(x.array_r) != 0.0 for _, x in rhs):
+                break
+            t0 = time.perf_counter()
+            ok = self.solver.resolve(s.constrained_rhs(rhs), s.du[: len(rhs)])
+            s.timers["solve"] += time.perf_counter() - t0
+            dlam = 0.0 if control is None or not ok else self._control_dlam(lam, control)
+            if not ok or dlam is None:
+                break
+            s.add_increment(s.du[0])
+            lam += dlam
+        self.carried["wasted_iterations"] += len(res) - 1
+        for f, a in zip(s.fields, best[1], strict=True):
+            f.x.array[:] = a
+        return None, best[2]
+
+    def _control_dlam(self, lam: float, control: Control) -> float | None:
+        """Indirect control: the load factor's increment that makes the constraint hold for
+        ``du = du_I + dlam du_II`` (``s.du[0]``, ``s.du[1]``), added to ``s.du[0]``; None
+        when the constrained quantity does not depend on the load."""
+        s = self.sys
+        c_u = control.value(self.comm, self._u_sys(), lam)
+        c1 = control.dot(self.comm, s.du[0].array_r)
+        c2 = control.dot(self.comm, s.du[1].array_r) + control.lam_weight
+        if c2 == 0.0:
+            return None
+        dlam = (control.target - c_u - c1) / c2
+        s.du[0].axpy(dlam, s.du[1])
+        return dlam
 
     def _accept_floor(self, floor: tuple, res: list[float],
                       failure: StepResult | None) -> StepResult:
