@@ -556,3 +556,60 @@ def test_secant_factors_kept_through_a_stall():
     _assert_same_equilibria(c0, c1, c0)
     assert kept.newton.solver.counts["setups"] < eager.newton.solver.counts["setups"]
     assert _iterations(kept) <= 1.05 * _iterations(eager)
+
+
+CYCLIC = INDIRECT + ["loading.history=[0.0, 2.8e-5, 1.2e-5, 3.6e-5]", "solver.tangent=auto",
+                     "solver.secant_refactor=8", "loading.max_damage_increment=0.0"]
+
+
+def _record_factorisations(d) -> list:
+    """Wrap ``d.newton.step``: per attempt (converged, carried attempt converged,
+    factorisations during the attempt)."""
+    from qfwall.fem.newton import Newton
+
+    log = []
+    step0 = Newton.step
+
+    def step(self, *a, **k):
+        n0, c0 = self.solver.counts["setups"], self.carried["converged"]
+        res = step0(self, *a, **k)
+        log.append((res.converged, self.carried["converged"] > c0,
+                    self.solver.counts["setups"] - n0))
+        return res
+
+    d.newton.step = step.__get__(d.newton)
+    return log
+
+
+def test_carried_factors_same_equilibria_fewer_factorisations():
+    """solver.carry_iterations: every step first tries back-substitutions on the factors of
+    the previous step's last matrix. Force-loaded bar under indirect control, loaded through
+    the peak, unloaded, reloaded past it: steps converge on the carried factors without a
+    factorisation, others give them up (the softening ones: the rate test) and go on as
+    usual; the equilibria are those of the run without it (within 1e-6 of the peak), in
+    fewer factorisations."""
+    plain = _run(_force_bar(CYCLIC))
+    d = build_driver(_force_bar(CYCLIC + ["solver.carry_iterations=4"]), None)
+    log = _record_factorisations(d)
+    d.run()
+    cr = d.newton.carried
+    assert cr["tries"] == len(log) - 1  # every attempt but the first (no factors yet)
+    assert 0 < cr["converged"] < cr["tries"]
+    assert all(n == 0 for ok, carried, n in log if carried)
+    assert all(ok for ok, _, _ in log) and d.cuts_total == plain.cuts_total == 0
+    l0 = np.array([r["load_factor"] for r in plain.rows])
+    c0 = np.array([r["control"] for r in plain.rows])
+    k = int(np.argmax(l0))
+    assert c0[k] < 2.8e-5 and l0[-1] < 0.9 * l0[k]  # through the peak before the unloading
+    c1 = np.array([r["control"] for r in d.rows])
+    l1 = np.array([r["load_factor"] for r in d.rows])
+    np.testing.assert_allclose(c1, c0, rtol=0, atol=1e-15)  # the same steps, in turn
+    np.testing.assert_allclose(l1, l0, rtol=0, atol=1e-6 * l0.max())
+    assert d.newton.solver.counts["setups"] < 0.9 * plain.newton.solver.counts["setups"]
+
+
+@pytest.mark.parametrize("key, value, valid", [("carry_iterations", -1, ">= 0"),
+                                               ("carry_rate", 0.0, r"\(0\.0, 1\.0\]")])
+def test_carry_options_name_the_key(key, value, valid):
+    with pytest.raises(ValueError, match=f"solver.{key}.*{valid}"):
+        build_driver(bar_case(FAST + [f"solver.{key}={value}"]), None)

@@ -450,7 +450,11 @@ class Newton:
             R = s.residual(lam)
             r = R.array_r
             rnorm = s.norm(r[free])
-            if not np.isfinite(rnorm) or (res and rnorm > opt.carry_rate * res[-1]):
+            # (under indirect control the step starts at the last equilibrium, R ~ 0: the
+            # rate is measured from the first solve's iterate on)
+            slow = len(res) >= (1 if control is None else 2) \
+                and rnorm > opt.carry_rate * res[-1]
+            if not np.isfinite(rnorm) or slow:
                 res.append(rnorm)
                 break
             res.append(rnorm)
