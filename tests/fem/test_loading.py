@@ -519,3 +519,35 @@ def test_load_fast_iterations_grows_the_load_increment_alone():
     Driver._load_first(me, sg, 0.0, 10.0, 1.0, None)
     Driver._load_first(me, sg, 0.1, 10.0, 1.0, None)
     assert targets == pytest.approx([0.1, 0.2])
+
+
+def test_arc_length_reverses_at_a_load_reversal():
+    """loading.monitor = "arc_length" with a load-level history that reverses on both sides
+    of zero (0 -> 2.8 -> 0.5 -> -1.5 -> -0.5; elastic: the peak is at 2.85): with every step
+    after the first segment
+    monitor-controlled (load control refused there), the arc length always advances, against
+    the last increment at a reversal, so the load factor moves toward each level from the
+    first step of its segment on and lands on it, without a limit point (the old rule,
+    the monitor's direction from the sign of the level's side, loaded on after the reversal
+    at -1.5: h = 0.03 m alternated wall, session 25)."""
+    from qfwall.cases.run import build_driver
+
+    levels = [0.0, 2.8, 0.5, -1.5, -0.5]
+    d = build_driver(_force_bar(["loading.targets=load", f"loading.history={levels}",
+                                 "loading.load_first=true", "loading.load_increment=0.5",
+                                 "loading.increment=5e-7", "loading.max_increment=5e-7",
+                                 "loading.max_steps=80"],
+                                monitor="arc_length"), None)
+    load_first = d._load_first
+    d._load_first = lambda sg, *a, **k: None if sg["seg"] >= 1 else load_first(sg, *a, **k)
+    d.run()
+    lam = np.array([r["load_factor"] for r in d.rows])
+    s = np.array([r["control"] for r in d.rows])
+    assert not d.limit_points
+    ends = [int(np.flatnonzero(np.isclose(lam, v, rtol=0, atol=1e-12))[-1]) for v in levels[1:]]
+    assert ends == sorted(ends) and ends[-1] == lam.size - 1
+    for k in range(len(ends) - 1):
+        a, b, v0, v1 = ends[k], ends[k + 1], levels[k + 1], levels[k + 2]
+        assert b - a >= 3  # monitor-controlled steps
+        assert np.all(np.sign(np.diff(lam[a:b + 1])) == np.sign(v1 - v0))
+    assert np.all(np.diff(s[ends[0]:]) > 0)  # the path parameter only advances

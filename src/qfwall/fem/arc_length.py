@@ -10,7 +10,11 @@ path. No load-factor term (the cylindrical variant). Unlike one relative displac
 monitored points drives; it is linear in ``u``, the :class:`qfwall.fem.newton.Control` of an
 indirect-control step. Without a last increment (step 1 of a run, the first step after a
 restart from a checkpoint without one) the constraint is empty: such a step needs load
-control (``loading.load_first``).
+control (``loading.load_first``). At a reversal of the load-level history (the first step of
+a segment whose last committed increment moved ``lambda`` the other way) the direction is
+that increment reversed (:meth:`ArcLengthPath.reverse`): along it the step would load on
+(h = 0.03 m alternated wall, session 25: after a failed load-controlled unloading from
+-1.5 MN the arc-length steps loaded on to -2.17 MN).
 """
 
 from __future__ import annotations
@@ -32,6 +36,8 @@ class ArcLengthPath:
         n0 = int(system.n_owned[0])
         self.n_u = system.comm.allreduce(n0, op=MPI.SUM)
         self.control = Control(np.arange(n0), np.zeros(n0), 0.0)
+        #: the direction is the last committed increment reversed (:meth:`reverse`)
+        self.reversed = False
 
     def rebase(self, u_sys: np.ndarray, lam: float, s: float,
                u_prev: np.ndarray | None) -> None:
@@ -39,10 +45,21 @@ class ArcLengthPath:
         last committed increment ``u_sys - u_prev`` (owned field-0 values; None: none)."""
         c = self.control
         n0 = c.rows.size
+        self.reversed = False
         if u_prev is None:
             c.weights[:] = 0.0
         else:
             du = u_sys[:n0] - u_prev[:n0]
             norm = self.sys.norm(du)
             c.weights[:] = du / (norm * np.sqrt(self.n_u)) if norm > 0.0 else 0.0
+        c.anchor(self.sys.comm, u_sys, lam, s)
+
+    def reverse(self, u_sys: np.ndarray, lam: float, s: float) -> None:
+        """Advance against the last committed increment from the committed ``u_sys`` (where
+        ``s`` holds) until the next :meth:`rebase`; once: a second call changes nothing."""
+        if self.reversed:
+            return
+        self.reversed = True
+        c = self.control
+        c.weights *= -1.0
         c.anchor(self.sys.comm, u_sys, lam, s)

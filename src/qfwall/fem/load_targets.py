@@ -61,12 +61,19 @@ class LoadTargets:
         """One attempt of a step toward the load level ``end``: ``(result, monitor value,
         last, increment)`` (see the module docstring)."""
         ctrl = self.control
-        mdir = direction * self.s
+        arc = self.path is not None and self.path.name == "arc_length"
+        # (the arc length always advances: along the last increment, reversed at a reversal
+        # of the history; a monitor advances in the direction that moves lambda to the level)
+        mdir = 1.0 if arc else direction * self.s
         slope = sg["slope"]
         pred = lam + slope * mdir * inc if slope is not None else None
         first = self._load_first(sg, lam, end, direction, snap)
         if first is not None:
             return first[0], self._control_value(first[0].lam), first[1], inc
+        if arc and sg["first"] and self._prev is not None \
+                and (lam - self._prev[1]) * direction < 0:
+            # a reversal: the arc length's direction (the last increment) would load on
+            self.path.reverse(self.newton._u_sys(), lam, cval)
         if pred is None or (pred - end) * direction < 0:
             ctrl.target = cval + mdir * inc
             res = self._step(lam, ctrl, sg["seg"])
