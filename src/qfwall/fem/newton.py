@@ -110,9 +110,9 @@ class NewtonOptions:
     implex_rho_max: float = 0.0
     #: carried factors (0 = off): each step first tries up to this many iterations with
     #: back-substitutions on the factors of the previous step's last Newton matrix (modified
-    #: Newton, no assembly of a matrix); it is given up, and the step starts over as usual
-    #: from where it began, as soon as an iteration lowers the residual by less than
-    #: ``carry_rate``
+    #: Newton, no assembly of a matrix); as soon as an iteration lowers the residual by less
+    #: than ``carry_rate`` it is given up and the step goes on as usual from the last
+    #: iterate that passed (:meth:`Newton._carried`)
     carry_iterations: int = 0
     carry_rate: float = 0.5
 
@@ -434,12 +434,13 @@ class Newton:
         is an equilibrium to the same tolerance. ``(result, lam)``; result None when an
         iteration lowers the residual by less than ``carry_rate`` (or the kernel fails, or a
         Dirichlet value moves, which would need a lifting): the fields are then at the
-        attempt's iterate of lowest residual, at load factor ``lam``, from which the step
-        goes on as usual (at its start when no iterate was better)."""
+        attempt's last iterate that passed the rate test (each lower than the one before;
+        under indirect control the first solve's, which meets the constraint), at load
+        factor ``lam``, from which the step goes on as usual (at its start when none did)."""
         s, opt = self.sys, self.opt
         free = s.free_mask()
         f_norm_fixed = s.norm(s.f_fixed.array_r)
-        best = (np.inf, [f.x.array.copy() for f in s.fields], lam)
+        best = ([f.x.array.copy() for f in s.fields], lam)  # the iterate to go on from
         self.carried["tries"] += 1
         res: list[float] = []
         self.carried_residuals = res  # (diagnostics: output.residuals)
@@ -459,7 +460,7 @@ class Newton:
                 break
             res.append(rnorm)
             if it > 0:  # (the step's start is already in best)
-                best = (rnorm, [f.x.array.copy() for f in s.fields], lam)
+                best = ([f.x.array.copy() for f in s.fields], lam)
             scale = max(s.norm(r[~free]),
                         abs(lam) * s.norm(s.load_direction(lam).array_r) + f_norm_fixed)
             if it > 0 and rnorm <= max(opt.rtol * scale, opt.atol):
@@ -487,9 +488,9 @@ class Newton:
             s.add_increment(s.du[0])
             lam += dlam
         self.carried["wasted_iterations"] += len(res) - 1
-        for f, a in zip(s.fields, best[1], strict=True):
+        for f, a in zip(s.fields, best[0], strict=True):
             f.x.array[:] = a
-        return None, best[2]
+        return None, best[1]
 
     def _control_dlam(self, lam: float, control: Control) -> float | None:
         """Indirect control: the load factor's increment that makes the constraint hold for
