@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from mpi4py import MPI
+from petsc4py import PETSc
 
 from qfwall.fem.linsolve import LinearSolver
 from qfwall.fem.secant import SECANT_BULK, Anderson
@@ -283,8 +284,6 @@ class Newton:
                 if accel is not None:
                     accel.reset()
             last_inc = None
-            scale = max(s.norm(r[~free]),
-                        abs(lam) * s.norm(s.load_direction(lam).array_r) + f_norm_fixed)
             if res and rnorm >= res[-1]:
                 stalls += 1
             else:
@@ -322,12 +321,11 @@ class Newton:
                 return floor_end(StepResult(False, it, lam, res,
                                             f"diverged (residual {rnorm:.3g} > "
                                             f"{opt.divergence:g} x the first ones)"))
-            xD = s.bc_increment(lam)
             # at least one solve per step (and since an auto restart): a load increment
             # below the tolerance is still applied (no drift of lambda away from the
             # reaction over many small steps), and under indirect control the constraint
             # holds only after a solve (the restart's iterate is the previous equilibrium)
-            tol = max(opt.rtol * scale, opt.atol)
+            tol = self._tolerance(r, free, lam, f_norm_fixed)
             if solves > 0 and rnorm <= tol:
                 self.last_residual = r.copy()
                 self.history.append(res)
@@ -369,12 +367,7 @@ class Newton:
                     return StepResult(False, it, lam, res, "material kernel failed at some points")
                 if accel is not None:
                     accel.reset()
-            minus_r = R.copy()
-            minus_r.scale(-1.0)
-            rhs = [(minus_r, xD.copy())]
-            if control is not None:
-                rhs.append((s.load_direction(lam).copy(),
-                            s.bc_increment(0.0, dlam_ref=True).copy()))
+            rhs = self._rhs(R, lam, control)
             # reuse the secant factors: only when no constrained value moves (no lifting)
             # (IMPL-EX: the matrix is the same throughout the step, System.jacobian)
             reuse = (factored_at is not None
@@ -461,9 +454,7 @@ class Newton:
             res.append(rnorm)
             if it > 0:  # (the step's start is already in best)
                 best = ([f.x.array.copy() for f in s.fields], lam)
-            scale = max(s.norm(r[~free]),
-                        abs(lam) * s.norm(s.load_direction(lam).array_r) + f_norm_fixed)
-            if it > 0 and rnorm <= max(opt.rtol * scale, opt.atol):
+            if it > 0 and rnorm <= self._tolerance(r, free, lam, f_norm_fixed):
                 self.carried["converged"] += 1
                 self.last_residual = r.copy()
                 self.history.append(res)
@@ -471,12 +462,7 @@ class Newton:
                 return StepResult(True, it, lam, res), lam
             if it == opt.carry_iterations:
                 break
-            minus_r = R.copy()
-            minus_r.scale(-1.0)
-            rhs = [(minus_r, s.bc_increment(lam).copy())]
-            if control is not None:
-                rhs.append((s.load_direction(lam).copy(),
-                            s.bc_increment(0.0, dlam_ref=True).copy()))
+            rhs = self._rhs(R, lam, control)
             if any(s.norm(x.array_r) != 0.0 for _, x in rhs):
                 break
             t0 = time.perf_counter()
@@ -491,6 +477,28 @@ class Newton:
         for f, a in zip(s.fields, best[0], strict=True):
             f.x.array[:] = a
         return None, best[1]
+
+    def _tolerance(self, r: np.ndarray, free: np.ndarray, lam: float,
+                   f_norm_fixed: float) -> float:
+        """Convergence tolerance of the residual ``r``: ``rtol`` x the larger of the reaction
+        norm and ``|lambda| |f_ref| + |f_fixed|``, at least ``atol``."""
+        s = self.sys
+        scale = max(s.norm(r[~free]),
+                    abs(lam) * s.norm(s.load_direction(lam).array_r) + f_norm_fixed)
+        return max(self.opt.rtol * scale, self.opt.atol)
+
+    def _rhs(self, R: PETSc.Vec, lam: float, control: Control | None) -> list[tuple]:
+        """Right-hand sides ``(b, x_D)`` of a Newton solve: ``-R`` with the Dirichlet
+        increment; under indirect control also the load direction with the reference
+        Dirichlet values (``du_II``)."""
+        s = self.sys
+        minus_r = R.copy()
+        minus_r.scale(-1.0)
+        rhs = [(minus_r, s.bc_increment(lam).copy())]
+        if control is not None:
+            rhs.append((s.load_direction(lam).copy(),
+                        s.bc_increment(0.0, dlam_ref=True).copy()))
+        return rhs
 
     def _control_dlam(self, lam: float, control: Control) -> float | None:
         """Indirect control: the load factor's increment that makes the constraint hold for
