@@ -608,6 +608,34 @@ def test_carried_factors_same_equilibria_fewer_factorisations():
     assert d.newton.solver.counts["setups"] < 0.9 * plain.newton.solver.counts["setups"]
 
 
+def test_carried_attempt_given_up_restarts_from_the_step_start_under_indirect_control():
+    """Under indirect control a carried attempt measures its rate from the first solve's
+    iterate on, and the old factors can put that iterate far from the solution (h = 0.03 m
+    wall, session 26: 1.7e4 N at the start, 1e5-6e5 N after it, and every attempt from there
+    diverged). Given up, the step goes on from its start: its first residual is the
+    carried attempt's first one (the start's), not that of one of its iterates."""
+    from qfwall.fem.newton import Newton
+
+    d = build_driver(_force_bar(CYCLIC + ["solver.carry_iterations=4"]), None)
+    pairs = []
+    step0 = Newton.step
+
+    def step(self, *a, **k):
+        n0 = self.carried["converged"]
+        res = step0(self, *a, **k)
+        if self.carried_residuals and self.carried["converged"] == n0:
+            pairs.append((list(self.carried_residuals), res.residuals))
+        return res
+
+    d.newton.step = step.__get__(d.newton)
+    d.run()
+    given_up = [(c, r) for c, r in pairs if len(c) > 1]  # after a back-substitution at least
+    assert given_up
+    for carried, res in given_up:
+        assert res[0] == carried[0]
+        assert res[0] != carried[1]
+
+
 @pytest.mark.parametrize("key, value, valid", [("carry_iterations", -1, ">= 0"),
                                                ("carry_rate", 0.0, r"\(0\.0, 1\.0\]")])
 def test_carry_options_name_the_key(key, value, valid):

@@ -285,10 +285,11 @@ SCHEMA = {
                              check=non_negative),
         "carry_iterations": Key(0, "try each step first with up to N iterations on the "
                                 "factors of the previous step's last Newton matrix "
-                                "(back-substitutions only, modified Newton); given up, the step "
-                                "then starting over as usual, as soon as an iteration lowers the "
-                                "residual by less than carry_rate; 0 = off", int,
-                                check=non_negative),
+                                "(back-substitutions only, modified Newton); given up as soon as "
+                                "an iteration lowers the residual by less than carry_rate, the "
+                                "step then going on as usual (load control: from the last "
+                                "iterate that passed; indirect control: from its start); 0 = off",
+                                int, check=non_negative),
         "carry_rate": Key(0.5, "carry_iterations: smallest residual reduction per iteration "
                           "(r_k <= rate r_(k-1)) for the carried factors to be kept in the "
                           "step", float, check=in_range(0.0, 1.0, lo_open=True)),

@@ -112,8 +112,9 @@ class NewtonOptions:
     #: carried factors (0 = off): each step first tries up to this many iterations with
     #: back-substitutions on the factors of the previous step's last Newton matrix (modified
     #: Newton, no assembly of a matrix); as soon as an iteration lowers the residual by less
-    #: than ``carry_rate`` it is given up and the step goes on as usual from the last
-    #: iterate that passed (:meth:`Newton._carried`)
+    #: than ``carry_rate`` it is given up and the step goes on as usual, under load control
+    #: from the last iterate that passed, under indirect control from the step's start
+    #: (:meth:`Newton._carried`)
     carry_iterations: int = 0
     carry_rate: float = 0.5
 
@@ -426,10 +427,14 @@ class Newton:
         h = 0.10 m on 2 ranks); a back-substitution costs 1/15 of that. The converged result
         is an equilibrium to the same tolerance. ``(result, lam)``; result None when an
         iteration lowers the residual by less than ``carry_rate`` (or the kernel fails, or a
-        Dirichlet value moves, which would need a lifting): the fields are then at the
-        attempt's last iterate that passed the rate test (each lower than the one before;
-        under indirect control the first solve's, which meets the constraint), at load
-        factor ``lam``, from which the step goes on as usual (at its start when none did)."""
+        Dirichlet value moves, which would need a lifting): under load control the fields
+        are then at the attempt's last iterate that passed the rate test (each lower than the
+        one before), at load factor ``lam``, from which the step goes on as usual (at its
+        start when none did); under indirect control back at the step's start. (There the
+        rate is measured from the first solve's iterate, whose residual the old factors can
+        make far larger than a fresh solve would: h = 0.03 m alternated, session 26, 1.7e4
+        N at the start, 1e5-6e5 N after the first back-substitution, and every attempt
+        from there diverged.)"""
         s, opt = self.sys, self.opt
         free = s.free_mask()
         f_norm_fixed = s.norm(s.f_fixed.array_r)
@@ -452,7 +457,7 @@ class Newton:
                 res.append(rnorm)
                 break
             res.append(rnorm)
-            if it > 0:  # (the step's start is already in best)
+            if it > 0 and control is None:  # (the step's start is already in best)
                 best = ([f.x.array.copy() for f in s.fields], lam)
             if it > 0 and rnorm <= self._tolerance(r, free, lam, f_norm_fixed):
                 self.carried["converged"] += 1
